@@ -38,7 +38,7 @@ def coarse_case(d: Path, duration: float = 0.15, vv: float = 2.0, frame_rate: fl
 
 def _summary(d: Path) -> dict:
     s = json.loads((d / "summary.json").read_text())
-    s.pop("wall_time_s")
+    s.pop("wall_time_s"), s.pop("wall_time_parts_s", None)
     return s
 
 

@@ -48,7 +48,8 @@ def _same_outputs(a: Path, b: Path, name: str) -> None:
     for f in ("timeseries.csv", "config.resolved.toml"):
         assert (a / name / f).read_bytes() == (b / name / f).read_bytes(), (name, f)
     sa, sb = (json.loads((d / name / "summary.json").read_text()) for d in (a, b))
-    sa.pop("wall_time_s"), sb.pop("wall_time_s")
+    for s in (sa, sb):
+        s.pop("wall_time_s"), s.pop("wall_time_parts_s", None)
     assert sa == sb, name
 
 

@@ -61,6 +61,7 @@ only); it knows nothing of configuration files.
 from __future__ import annotations
 
 import math
+import time
 from typing import Any, Sequence
 
 import numpy as np
@@ -453,16 +454,23 @@ class FootpadGridContact:
         self.force = wp.zeros(self.n, dtype=wp.vec3, device=d)
         self.zero_force = wp.zeros(self.n, dtype=wp.vec3, device=d)
         self.last_dt = 0.0
+        self._collide_cmd = None
+        self.wall_s = 0.0  # host wall time spent in apply (s), waits for the device included
 
     def _collide(self, solver) -> None:
         m = solver.model
         self.impulse.zero_()
         self.contact_mass.zero_()
         self.added_mass.zero_()
-        wp.launch(pad_collide_kernel, dim=self.box, device=self.device,
-                  inputs=[solver.grid.mass, solver.grid.vel, self.box_v, self.pad_x0, self.axis, self.pad_vel,
-                          self.geom, self.friction, self.band, m.origin, m.h, m.inv_h, m.grid_dims, self.half,
-                          self.impulse, self.contact_mass, self.added_mass, self.box_imp, self.box_flag])
+        args = (solver.grid.mass, solver.grid.vel, self.box_v, self.pad_x0, self.axis, self.pad_vel,
+                self.geom, self.friction, self.band, m.origin, m.h, m.inv_h, m.grid_dims, self.half,
+                self.impulse, self.contact_mass, self.added_mass, self.box_imp, self.box_flag)
+        # the collision pass runs iterations + 1 times a step with the same arguments: replay
+        # a recorded launch instead of packing them again
+        if self._collide_cmd is None or not all(a is b for a, b in zip(self._collide_cmd[0], args)):
+            self._collide_cmd = (args, wp.launch(pad_collide_kernel, dim=self.box, device=self.device,
+                                                 inputs=list(args), record_cmd=True))
+        self._collide_cmd[1].launch()
 
     def _set_force(self, dt: float) -> None:
         # force of the soil on the pads = -(impulse on the soil) / dt
@@ -474,6 +482,13 @@ class FootpadGridContact:
         the step, the contact nodes moved to the pad's end velocity; the lander ends
         advanced over ``dt`` and ``force`` holds the soil's mean force on each pad (N).
         Device work only."""
+        t0 = time.perf_counter()
+        try:
+            self._apply(solver, dt)
+        finally:
+            self.wall_s += time.perf_counter() - t0
+
+    def _apply(self, solver, dt: float) -> None:
         m = solver.model
         L = self.lander
         self.last_dt = float(dt)

@@ -579,6 +579,7 @@ class LanderIntegrator:
         self.substep = float(substep) if substep else self.stable_substep(safety=safety, v_ref=v_ref)
         self._zero_ext = wp.zeros(self.n * MAX_LEGS, dtype=wp.vec3, device=d)
         self._zero_mass = wp.zeros(self.n * MAX_LEGS, dtype=wp.mat33, device=d)
+        self._cmds: dict = {}  # recorded advance launches, see _launch
 
     # -- time step ---------------------------------------------------------------------
     def stable_substep(self, safety: float = 0.1, v_ref: float = 5.0) -> float:
@@ -712,17 +713,38 @@ class LanderIntegrator:
         return state
 
     def _launch(self, state: LanderState, ext, n_substeps: int, dt: float, mass=None, vref=None) -> None:
-        wp.launch(advance_kernel, dim=self.n, device=self.device, inputs=[
-            self.body_params, self.leg_params, self.strut_params, self.ground_params,
-            state.body_x, state.body_q, state.body_v, state.body_L,
-            state.node_x, state.node_v, state.node_dx, state.node_dv,
-            state.strut_pc, state.strut_pt, state.strut_force, state.strut_stroke, state.strut_work,
-            state.strut_max_stroke, state.strut_min_stroke, state.strut_max_force, state.strut_min_force,
-            state.pad_contact, state.pad_vimpact, state.pad_force, state.pad_pen, state.pad_max_pen, state.pad_slide,
-            state.leg_axial, state.leg_bend, state.leg_max_axial, state.leg_max_bend,
-            ext, self._zero_mass if mass is None else mass, self._zero_ext if vref is None else vref,
-            state.energy, state.acc_time, state.acc_pad_v, state.acc_pad_f, state.acc_pen, state.acc_axial,
-            state.acc_bend, state.acc_strut_force, int(n_substeps), float(dt)])
+        a = self._state_arrays(state)
+        args = (self.body_params, self.leg_params, self.strut_params, self.ground_params, *a[:27], ext,
+                self._zero_mass if mass is None else mass, self._zero_ext if vref is None else vref, *a[27:])
+        # a recorded launch per argument set: replaying it costs a fraction of packing the
+        # 44 arguments again (the coupled mode advances the lander several times per MPM step)
+        key = tuple(id(x) for x in args)
+        hit = self._cmds.get(key)
+        if hit is None or not all(x is y for x, y in zip(hit[0], args)):
+            cmd = wp.launch(advance_kernel, dim=self.n, device=self.device, record_cmd=True,
+                            inputs=[*args, int(n_substeps), float(dt)])
+            if len(self._cmds) >= 16:
+                self._cmds.clear()
+            hit = self._cmds[key] = (args, cmd)
+        cmd = hit[1]
+        cmd.set_param_at_index(_ARG_N_SUB, int(n_substeps))
+        cmd.set_param_at_index(_ARG_DT, float(dt))
+        cmd.launch()
+
+    @staticmethod
+    def _state_arrays(state: LanderState) -> tuple:
+        return (state.body_x, state.body_q, state.body_v, state.body_L,
+                state.node_x, state.node_v, state.node_dx, state.node_dv,
+                state.strut_pc, state.strut_pt, state.strut_force, state.strut_stroke, state.strut_work,
+                state.strut_max_stroke, state.strut_min_stroke, state.strut_max_force, state.strut_min_force,
+                state.pad_contact, state.pad_vimpact, state.pad_force, state.pad_pen, state.pad_max_pen,
+                state.pad_slide, state.leg_axial, state.leg_bend, state.leg_max_axial, state.leg_max_bend,
+                state.energy, state.acc_time, state.acc_pad_v, state.acc_pad_f, state.acc_pen, state.acc_axial,
+                state.acc_bend, state.acc_strut_force)
+
+
+_ARG_N_SUB = [a.label for a in advance_kernel.adj.args].index("n_sub")  # for Launch.set_param_at_index
+_ARG_DT = [a.label for a in advance_kernel.adj.args].index("dt")
 
 
 def quat_to_matrix(q) -> np.ndarray:

@@ -72,20 +72,6 @@ def _gather_pads_kernel(node: wp.array(dtype=wp.vec3), base: int, out: wp.array(
     out[k] = node[2 * (base + k) + 1]
 
 
-@wp.kernel
-def _scatter_forces_kernel(f: wp.array(dtype=wp.vec3), base: int, out: wp.array(dtype=wp.vec3)):
-    k = wp.tid()
-    out[base + k] = f[k]
-
-
-@wp.kernel
-def _scatter_masses_kernel(m: wp.array(dtype=wp.mat33), v: wp.array(dtype=wp.vec3), base: int,
-                           out_m: wp.array(dtype=wp.mat33), out_v: wp.array(dtype=wp.vec3)):
-    k = wp.tid()
-    out_m[base + k] = m[k]
-    out_v[base + k] = v[k]
-
-
 class CoupledLander:
     """The lander integrator seen by the footpad colliders (one lander of a batch).
 
@@ -109,62 +95,69 @@ class CoupledLander:
         self.device = d  # device of the arrays handed to the colliders (the MPM device)
         self.lander_device = ld  # device the lander is integrated on
         self._cross = str(d) != str(ld)
+        self._host = ld.is_cpu  # host lander: snapshots and pad gathers through numpy views
         self.pad_masses = wp.array([float(l.pad_mass) for l in model.legs], dtype=float, device=d)
         self.total_mass = float(model.total_mass)
         self._px = wp.zeros(self.n, dtype=wp.vec3, device=ld)
         self._pv = wp.zeros(self.n, dtype=wp.vec3, device=ld)
         self._px_out = wp.zeros(self.n, dtype=wp.vec3, device=d) if self._cross else self._px
         self._pv_out = wp.zeros(self.n, dtype=wp.vec3, device=d) if self._cross else self._pv
-        self._f_in = wp.zeros(self.n, dtype=wp.vec3, device=ld)
-        self._m_in = wp.zeros(self.n, dtype=wp.mat33, device=ld)
-        self._v_in = wp.zeros(self.n, dtype=wp.vec3, device=ld)
         self._ext = wp.zeros(state.n * MAX_LEGS, dtype=wp.vec3, device=ld)
         self._ext_m = wp.zeros(state.n * MAX_LEGS, dtype=wp.mat33, device=ld)
         self._ext_v = wp.zeros(state.n * MAX_LEGS, dtype=wp.vec3, device=ld)
         self._fields = [k for k, v in vars(state).items() if isinstance(v, wp.array)]
         self._snap = {k: wp.empty_like(getattr(state, k)) for k in self._fields}
         self._snap_time = state.time.copy()
+        self._views: tuple = ((), [])  # (state arrays, [(state view, snapshot view)]) of a host lander
         self.substeps = 0
 
-    def pad_positions(self):
-        wp.launch(_gather_pads_kernel, dim=self.n, device=self.lander_device,
-                  inputs=[self.state.node_x, self.base, self._px])
+    def _host_views(self) -> list:
+        arrays = tuple(getattr(self.state, k) for k in self._fields)
+        if not all(a is b for a, b in zip(self._views[0], arrays)) or len(self._views[0]) != len(arrays):
+            self._views = (arrays, [(a.numpy(), self._snap[k].numpy()) for k, a in zip(self._fields, arrays)])
+        return self._views[1]
+
+    def _gather(self, node, out, out_dev):
+        if self._host:
+            np.copyto(out.numpy(), node.numpy()[2 * self.base + 1:2 * (self.base + self.n):2])
+        else:
+            wp.launch(_gather_pads_kernel, dim=self.n, device=self.lander_device, inputs=[node, self.base, out])
         if self._cross:
-            wp.copy(self._px_out, self._px)
-        return self._px_out
+            wp.copy(out_dev, out)
+        return out_dev
+
+    def pad_positions(self):
+        return self._gather(self.state.node_x, self._px, self._px_out)
 
     def pad_velocities(self):
-        wp.launch(_gather_pads_kernel, dim=self.n, device=self.lander_device,
-                  inputs=[self.state.node_v, self.base, self._pv])
-        if self._cross:
-            wp.copy(self._pv_out, self._pv)
-        return self._pv_out
+        return self._gather(self.state.node_v, self._pv, self._pv_out)
 
     def save(self) -> None:
-        for k in self._fields:
-            wp.copy(self._snap[k], getattr(self.state, k))
+        if self._host:
+            for a, snap in self._host_views():
+                np.copyto(snap, a)
+        else:
+            for k in self._fields:
+                wp.copy(self._snap[k], getattr(self.state, k))
         self._snap_time = self.state.time.copy()
 
     def restore(self) -> None:
-        for k in self._fields:
-            wp.copy(getattr(self.state, k), self._snap[k])
+        if self._host:
+            for a, snap in self._host_views():
+                np.copyto(a, snap)
+        else:
+            for k in self._fields:
+                wp.copy(getattr(self.state, k), self._snap[k])
         self.state.time = self._snap_time.copy()
 
     def advance(self, dt: float, pad_forces, added_mass=None, v_ref=None) -> None:
-        f = pad_forces
-        if self._cross:
-            wp.copy(self._f_in, pad_forces)
-            f = self._f_in
-        wp.launch(_scatter_forces_kernel, dim=self.n, device=self.lander_device, inputs=[f, self.base, self._ext])
+        # the inputs go straight into this lander's slots of the batch arrays (across
+        # devices too: one copy each)
+        wp.copy(self._ext, pad_forces, dest_offset=self.base, count=self.n)
         masses = vref = None
         if added_mass is not None:
-            m, v = added_mass, v_ref
-            if self._cross:
-                wp.copy(self._m_in, added_mass)
-                wp.copy(self._v_in, v_ref)
-                m, v = self._m_in, self._v_in
-            wp.launch(_scatter_masses_kernel, dim=self.n, device=self.lander_device,
-                      inputs=[m, v, self.base, self._ext_m, self._ext_v])
+            wp.copy(self._ext_m, added_mass, dest_offset=self.base, count=self.n)
+            wp.copy(self._ext_v, v_ref, dest_offset=self.base, count=self.n)
             masses, vref = self._ext_m, self._ext_v
         n_sub = max(1, int(math.ceil(dt / self.integrator.substep - 1e-9)))
         self.integrator.advance(self.state, dt, n_substeps=n_sub, external_pad_forces=self._ext,
@@ -374,6 +367,7 @@ def run_coupled_case(case, out_dir: str | Path | None, device: str | None = None
     with wp.ScopedDevice(dev):
         b = build_coupled(case, device=dev, resolution=resolution, progress=progress,
                           settle=settle and restart is None)
+        t_setup = time.perf_counter() - t_wall  # soil block, settling (unless cached), lander
         solver, state, lm, pl = b["solver"], b["state"], b["lander_model"], b["placement"]
         lstate, lander, collider = b["lander_state"], b["lander"], b["collider"]
         model = b["model"]
@@ -458,6 +452,8 @@ def run_coupled_case(case, out_dir: str | Path | None, device: str | None = None
         def culprit() -> str:
             return dt_culprit(state, model, lstate, n_legs)
 
+        t_loop = time.perf_counter()
+        collider.wall_s = 0.0
         try:
             while t < T * (1.0 - 1e-9):
                 if step % SORT_EVERY == 0:
@@ -513,7 +509,9 @@ def run_coupled_case(case, out_dir: str | Path | None, device: str | None = None
             energy=rec.energy_budget(lstate), stable=not rec.tipped, tipped=rec.tipped,
             min_stability_margin_m=rec.min_margin if math.isfinite(rec.min_margin) else None,
             final_tilt_deg=rec.final_tilt, wall_time_s=wall, steps=step, simulated_s=t,
-            lander_substeps=lander.substeps)
+            lander_substeps=lander.substeps,
+            wall_time_parts_s={"setup": t_setup, "stepping": time.perf_counter() - t_loop,
+                    "contacts": collider.wall_s})
         if out is not None:
             write_outputs(case, out, rec.writer, summary)
             if write_plots:
