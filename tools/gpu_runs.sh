@@ -8,26 +8,31 @@
 #   paper     21 cases at `paper`                                  (~2 min)
 #   fine      21 cases at `fine`                                   (~2.5 min)
 #   finer7    case 7 at `finer`, the whole second                  (~1 min)
+#   domain    case 7 at `paper` on the box doubled horizontally    (~20 s)
 #   finer     21 cases at `finer` (repeat until all are done)      (~12 min in total)
 #   bench     step benchmark at 1 M, 8 M, 32 M particles           (~2 min)
 #   largest   step benchmark at 150 M and 300 M particles          (~3 min)
 #   newton    regolith_sim against Newton's implicit MPM           (~4 min; needs `newton`)
-#   summary   tar of every summary.csv/summary.json/JSON under OUT_DIR -> OUT_DIR/summaries.tgz
+#   summary   tar of every summary.csv, summary.json, timeseries.csv and JSON file under OUT_DIR
+#             -> OUT_DIR/summaries.tgz
 set -euo pipefail
-stage=${1:?stage: paper | fine | finer7 | finer | bench | largest | newton | summary}
+stage=${1:?stage: paper | fine | finer7 | domain | finer | bench | largest | newton | summary}
 out=${2:?output folder}
 mkdir -p "$out"
 run() { echo "+ $*" >&2; "$@"; }
+# the console script where the project is installed, else the module (PYTHONPATH installs)
+if command -v regolith >/dev/null; then REG=(regolith); else REG=(python3 -m regolith_sim.cli); fi
 case "$stage" in
-  paper)   run regolith matrix cases/paper --out "$out/paper" --resolution paper --device cuda --frame-rate 0 --no-progress ;;
-  fine)    run regolith matrix cases/paper --out "$out/fine" --resolution fine --device cuda --frame-rate 0 --no-progress ;;
-  finer7)  run regolith run cases/paper/case_07.toml --out "$out/c07_finer" --resolution finer --device cuda --frame-rate 0 --no-progress ;;
-  finer)   run timeout 540 regolith matrix cases/paper --out "$out/finer" --resolution finer --device cuda --frame-rate 0 --no-progress || true ;;
+  paper)   run "${REG[@]}" matrix cases/paper --out "$out/paper" --resolution paper --device cuda --frame-rate 0 --no-progress ;;
+  fine)    run "${REG[@]}" matrix cases/paper --out "$out/fine" --resolution fine --device cuda --frame-rate 0 --no-progress ;;
+  finer7)  run "${REG[@]}" run cases/paper/case_07.toml --out "$out/c07_finer" --resolution finer --device cuda --frame-rate 0 --no-progress ;;
+  domain)  run "${REG[@]}" run cases/convergence/case_07_domain_x2.toml --out "$out/c07_x2" --resolution paper --device cuda --frame-rate 0 --no-progress ;;
+  finer)   run timeout 540 "${REG[@]}" matrix cases/paper --out "$out/finer" --resolution finer --device cuda --frame-rate 0 --no-progress || true ;;
   bench)   run python3 tools/bench_gpu.py --device cuda:0 --sizes 1e6,8e6,32e6 --variants reference,red4-rot --profile --json "$out/bench.json" ;;
   largest) run python3 tools/bench_gpu.py --device cuda:0 --sizes 150e6,300e6 --variants red4-rot --steps 5 --warmup 2 --no-check --json "$out/bench_largest.json" ;;
   newton)  run python3 tools/bench_newton.py --device cuda:0 --cell 0.05,0.025 --duration 0.3 --newton-dt 0.001,0.0025 \
              | tee "$out/newton.jsonl" ;;
-  summary) (cd "$out" && find . \( -name 'summary.csv' -o -name 'summary.json' -o -name '*.json' -o -name '*.jsonl' \) -print0 \
+  summary) (cd "$out" && find . \( -name 'summary.csv' -o -name 'summary.json' -o -name 'timeseries.csv' -o -name '*.json' -o -name '*.jsonl' \) -print0 \
              | tar -czf summaries.tgz --null -T -) ; ls -l "$out/summaries.tgz" ;;
   *) echo "unknown stage: $stage" >&2; exit 2 ;;
 esac
