@@ -12,7 +12,8 @@
 #   finer     21 cases at `finer` (repeat until all are done)      (~12 min in total)
 #   bench     step benchmark at 1 M, 8 M, 32 M particles           (~2 min)
 #   largest   step benchmark at 150 M and 300 M particles          (~3 min)
-#   newton    regolith_sim against Newton's implicit MPM           (~4 min; needs `newton`)
+#   newton    regolith_sim (its step as a CUDA graph) against Newton's implicit MPM, then
+#             regolith_sim alone with plain launches                (~4 min; needs `newton`)
 #   summary   tar of every summary.csv, summary.json, timeseries.csv and JSON file under OUT_DIR
 #             -> OUT_DIR/summaries.tgz
 set -euo pipefail
@@ -31,7 +32,9 @@ case "$stage" in
   bench)   run python3 tools/bench_gpu.py --device cuda:0 --sizes 1e6,8e6,32e6 --variants reference,red4-rot --profile --json "$out/bench.json" ;;
   largest) run python3 tools/bench_gpu.py --device cuda:0 --sizes 150e6,300e6 --variants red4-rot --steps 5 --warmup 2 --no-check --json "$out/bench_largest.json" ;;
   newton)  run python3 tools/bench_newton.py --device cuda:0 --cell 0.05,0.025 --duration 0.3 --newton-dt 0.001,0.0025 \
-             | tee "$out/newton.jsonl" ;;
+             --graph | tee "$out/newton.jsonl"
+           run python3 tools/bench_newton.py --device cuda:0 --cell 0.05,0.025 --duration 0.3 --only ours \
+             | tee "$out/newton_ours_nograph.jsonl" ;;
   summary) (cd "$out" && find . \( -name 'summary.csv' -o -name 'summary.json' -o -name 'timeseries.csv' -o -name '*.json' -o -name '*.jsonl' \) -print0 \
              | tar -czf summaries.tgz --null -T -) ; ls -l "$out/summaries.tgz" ;;
   *) echo "unknown stage: $stage" >&2; exit 2 ;;
