@@ -46,6 +46,16 @@ def test_symmetric_vertical_touchdown_cel_study_equal_primary_loads(tmp_path):
     st = np.array([l["struts"][0]["max_stroke_m"] for l in r["legs"]])
     assert np.ptp(f) <= 1e-3 * f.mean()
     assert np.ptp(st) <= 1e-3 * st.mean()
+    # member force extremes: the primary's axial compression is the leg's axial load
+    # (same sub-steps), the secondaries are equal in all legs
+    for leg in r["legs"]:
+        prim = leg["struts"][0]
+        assert prim["name"] == "primary"
+        assert prim["max_compression_N"] == pytest.approx(leg["max_axial_compression_N"], rel=1e-6)
+        assert all(s["max_tension_N"] >= 0.0 and s["max_compression_N"] >= 0.0 for s in leg["struts"])
+    sec = np.array([[s["max_compression_N"], s["max_tension_N"]] for l in r["legs"] for s in l["struts"][1:]])
+    assert sec.max() > 0.0
+    assert np.all(np.ptp(sec.reshape(len(r["legs"]), 2, 2), axis=0) <= 1e-3 * sec.max())
 
 
 def test_lc1_strokes_against_published(lc1):

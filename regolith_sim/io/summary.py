@@ -31,11 +31,18 @@ def _clean(v: Any) -> Any:
 
 
 def strut_summary(name: str, max_stroke_m: float, bottoming_margin_m: float | None,
-                  absorbed_energy_J: float) -> dict[str, Any]:
+                  absorbed_energy_J: float, max_compression_N: float | None = None,
+                  max_tension_N: float | None = None) -> dict[str, Any]:
     """One strut: largest |stroke| (m), margin to bottoming (m, None without a cartridge),
-    absorbed energy (J)."""
-    return {"name": name, "max_stroke_m": max_stroke_m, "bottoming_margin_m": bottoming_margin_m,
-            "absorbed_energy_J": absorbed_energy_J}
+    absorbed energy (J), largest axial compression and tension of the member (N, >= 0;
+    sub-step extremes, the primary's axial part without its bending)."""
+    out = {"name": name, "max_stroke_m": max_stroke_m, "bottoming_margin_m": bottoming_margin_m,
+           "absorbed_energy_J": absorbed_energy_J}
+    if max_compression_N is not None:
+        out["max_compression_N"] = max_compression_N
+    if max_tension_N is not None:
+        out["max_tension_N"] = max_tension_N
+    return out
 
 
 def leg_summary(leg: int, max_axial_compression_N: float, max_abs_bending_moment_Nm: float,

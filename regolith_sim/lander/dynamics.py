@@ -82,6 +82,21 @@ def _axial(p: StrutParams, x1: wp.vec3, v1: wp.vec3, x2: wp.vec3, v2: wp.vec3, p
     return e, f, fs, s, sdot, pc2, pt2, w, en
 
 
+@wp.func
+def _record_member(m: int, f: float, s: float, last: bool, max_stroke: wp.array(dtype=float),
+                   min_stroke: wp.array(dtype=float), max_force: wp.array(dtype=float),
+                   min_force: wp.array(dtype=float), force: wp.array(dtype=float), stroke: wp.array(dtype=float)):
+    """Extremes of member m's stroke (m) and axial force (N, compression positive) over
+    the sub-steps; on the last sub-step also its present force and stroke."""
+    max_stroke[m] = wp.max(max_stroke[m], s)
+    min_stroke[m] = wp.min(min_stroke[m], s)
+    max_force[m] = wp.max(max_force[m], f)
+    min_force[m] = wp.min(min_force[m], f)
+    if last:
+        force[m] = f
+        stroke[m] = s
+
+
 @wp.kernel
 def advance_kernel(
     body: wp.array(dtype=BodyParams),
@@ -209,13 +224,8 @@ def advance_kernel(
                 e_sdamp += (f - fs) * sdot * dt
                 strut_work[m_first] = strut_work[m_first] + (f - fs) * sdot * dt
                 acc_strut_force[m_first] = acc_strut_force[m_first] + f * dt
-            strut_max_stroke[m_first] = wp.max(strut_max_stroke[m_first], s)
-            strut_min_stroke[m_first] = wp.min(strut_min_stroke[m_first], s)
-            strut_max_force[m_first] = wp.max(strut_max_force[m_first], f)
-            strut_min_force[m_first] = wp.min(strut_min_force[m_first], f)
-            if last:
-                strut_force[m_first] = f
-                strut_stroke[m_first] = s
+            _record_member(m_first, f, s, last, strut_max_stroke, strut_min_stroke, strut_max_force,
+                           strut_min_force, strut_force, strut_stroke)
             if lp.knee_at_pad == 1:
                 f_primary = f
             # --- primary strut K-P: axial along the axis A->K plus bending ---
@@ -254,13 +264,8 @@ def advance_kernel(
                     e_sdamp += e_bd
                     strut_work[m1] = strut_work[m1] + e_bd
                     acc_strut_force[m1] = acc_strut_force[m1] + f1 * dt
-                strut_max_stroke[m1] = wp.max(strut_max_stroke[m1], s1)
-                strut_min_stroke[m1] = wp.min(strut_min_stroke[m1], s1)
-                strut_max_force[m1] = wp.max(strut_max_force[m1], f1)
-                strut_min_force[m1] = wp.min(strut_min_force[m1], f1)
-                if last:
-                    strut_force[m1] = f1
-                    strut_stroke[m1] = s1
+                _record_member(m1, f1, s1, last, strut_max_stroke, strut_min_stroke, strut_max_force,
+                               strut_min_force, strut_force, strut_stroke)
                 f_primary = f1
             # --- secondaries B-K, C-K ---
             for j in range(2):
@@ -284,13 +289,8 @@ def advance_kernel(
                     e_sdamp += (fj - fsj) * sjdot * dt
                     strut_work[mj] = strut_work[mj] + (fj - fsj) * sjdot * dt
                     acc_strut_force[mj] = acc_strut_force[mj] + fj * dt
-                strut_max_stroke[mj] = wp.max(strut_max_stroke[mj], sj)
-                strut_min_stroke[mj] = wp.min(strut_min_stroke[mj], sj)
-                strut_max_force[mj] = wp.max(strut_max_force[mj], fj)
-                strut_min_force[mj] = wp.min(strut_min_force[mj], fj)
-                if last:
-                    strut_force[mj] = fj
-                    strut_stroke[mj] = sj
+                _record_member(mj, fj, sj, last, strut_max_stroke, strut_min_stroke, strut_max_force,
+                               strut_min_force, strut_force, strut_stroke)
             # --- knee at pad: the truss forces act on the pad ---
             if lp.knee_at_pad == 1:
                 fP = fP + fK

@@ -294,6 +294,8 @@ class Recorder:
         pc = r(state.strut_pc, (MAX_LEGS, N_MEMBERS))
         pt = r(state.strut_pt, (MAX_LEGS, N_MEMBERS))
         work = r(state.strut_work, (MAX_LEGS, N_MEMBERS))
+        fmax = r(state.strut_max_force, (MAX_LEGS, N_MEMBERS))
+        fmin = r(state.strut_min_force, (MAX_LEGS, N_MEMBERS))
         axial = r(state.leg_max_axial, (MAX_LEGS,))
         bend = r(state.leg_max_bend, (MAX_LEGS,))
         pen = r(state.pad_max_pen, (MAX_LEGS,))
@@ -311,7 +313,8 @@ class Recorder:
                     margin = leg.bottom_strokes[s] - pc[k, j]
                     if sp.tension_mode == 1:
                         margin = min(margin, sp.tension_bottom_stroke - pt[k, j])
-                struts.append(strut_summary(s, stroke, margin, work[k, j]))
+                struts.append(strut_summary(s, stroke, margin, work[k, j], max(fmax[k, j], 0.0),
+                                            max(-fmin[k, j], 0.0)))
             out.append(leg_summary(k + 1, max(axial[k], 0.0), bend[k], max(pen[k], 0.0), slide[k], struts))
         return out
 
