@@ -6,6 +6,7 @@
 #
 # stages (wall times measured on one H100 80GB with the previous footpad coupling):
 #   paper     21 cases at `paper`                                  (~2 min)
+#   honeycomb the 21 cases with honeycomb cartridges at `paper`    (~1.5 min)
 #   fine      21 cases at `fine`                                   (~2.5 min)
 #   finer7    case 7 at `finer`, the whole second                  (~1 min)
 #   domain    case 7 at `paper` on the box doubled horizontally    (~20 s)
@@ -17,7 +18,7 @@
 #   summary   tar of every summary.csv, summary.json, timeseries.csv and JSON file under OUT_DIR
 #             -> OUT_DIR/summaries.tgz
 set -euo pipefail
-stage=${1:?stage: paper | fine | finer7 | domain | finer | bench | largest | newton | summary}
+stage=${1:?stage: paper | honeycomb | fine | finer7 | domain | finer | bench | largest | newton | summary}
 out=${2:?output folder}
 mkdir -p "$out"
 run() { echo "+ $*" >&2; "$@"; }
@@ -25,6 +26,7 @@ run() { echo "+ $*" >&2; "$@"; }
 if command -v regolith >/dev/null; then REG=(regolith); else REG=(python3 -m regolith_sim.cli); fi
 case "$stage" in
   paper)   run "${REG[@]}" matrix cases/paper --out "$out/paper" --resolution paper --device cuda --frame-rate 0 --no-progress ;;
+  honeycomb) run "${REG[@]}" matrix cases/paper_honeycomb --out "$out/hc" --resolution paper --device cuda --frame-rate 0 --no-progress ;;
   fine)    run "${REG[@]}" matrix cases/paper --out "$out/fine" --resolution fine --device cuda --frame-rate 0 --no-progress ;;
   finer7)  run "${REG[@]}" run cases/paper/case_07.toml --out "$out/c07_finer" --resolution finer --device cuda --frame-rate 0 --no-progress ;;
   domain)  run "${REG[@]}" run cases/convergence/case_07_domain_x2.toml --out "$out/c07_x2" --resolution paper --device cuda --frame-rate 0 --no-progress ;;
