@@ -30,7 +30,7 @@ case "$stage" in
   fine)    run "${REG[@]}" matrix cases/paper --out "$out/fine" --resolution fine --device cuda --frame-rate 0 --no-progress ;;
   finer7)  run "${REG[@]}" run cases/paper/case_07.toml --out "$out/c07_finer" --resolution finer --device cuda --frame-rate 0 --no-progress ;;
   domain)  run "${REG[@]}" run cases/convergence/case_07_domain_x2.toml --out "$out/c07_x2" --resolution paper --device cuda --frame-rate 0 --no-progress ;;
-  finer)   run timeout 540 "${REG[@]}" matrix cases/paper --out "$out/finer" --resolution finer --device cuda --frame-rate 0 --no-progress || true ;;
+  finer)   run timeout "${FINER_TIMEOUT:-540}" "${REG[@]}" matrix cases/paper --out "$out/finer" --resolution finer --device cuda --frame-rate 0 --no-progress || true ;;
   bench)   run python3 tools/bench_gpu.py --device cuda:0 --sizes 1e6,8e6,32e6 --variants reference,red4-rot --profile --json "$out/bench.json" ;;
   largest) run python3 tools/bench_gpu.py --device cuda:0 --sizes 150e6,300e6 --variants red4-rot --steps 5 --warmup 2 --no-check --json "$out/bench_largest.json" ;;
   newton)  run python3 tools/bench_newton.py --device cuda:0 --cell 0.05,0.025 --duration 0.3 --newton-dt 0.001,0.0025 \
