@@ -148,7 +148,7 @@ class KinematicPad:
     def restore(self):
         wp.copy(self.x, self._xs)
 
-    def advance(self, dt, pad_forces):
+    def advance(self, dt, pad_forces, added_mass=None, v_ref=None):  # prescribed motion: forces ignored
         wp.launch(_kinematic_advance, dim=1, device=self.device, inputs=[self.x, self.v, float(dt)])
 
 
@@ -197,13 +197,26 @@ def used_mem(dev) -> int | None:
     return None
 
 
+def state_bytes(state: MPMState) -> int:
+    """Bytes of the particle arrays of ``state``."""
+    return sum(int(v.capacity) for v in vars(state).values() if isinstance(v, wp.array))
+
+
 # ----------------------------------------------------------------------------- one variant
-def run_variant(name: str, template: MPMState, model: MPMModel, soil_cells, depth: float, args, dt: float) -> dict:
+def run_variant(name: str, template: MPMState, model: MPMModel, soil_cells, depth: float, args, dt: float,
+                in_place: bool = False) -> dict:
+    """One variant on a copy of ``template`` (``in_place``: on the template itself, so that
+    the particle state is held once, for the largest problems; the template is spent)."""
     dev = wp.get_device(args.device)
     gc.collect()
     wp.synchronize_device(dev)
     mem0 = used_mem(dev)
-    state = template.clone()
+    if in_place:
+        # the template is already on the device: count it as the run's particle state
+        state = template
+        mem0 = None if mem0 is None else mem0 - state_bytes(state)
+    else:
+        state = template.clone()
     solver = MPMSolver(model, SolverConfig(**VARIANTS[name]))
     if not args.no_footpad:
         add_footpad(solver, model, soil_cells, depth)
@@ -411,7 +424,8 @@ def main(argv=None) -> int:
         rows = []
         for name in names:
             try:
-                r = run_variant(name, template, model, soil_cells, depth, args, dt)
+                # a single variant runs on the template itself: no second copy of the particles
+                r = run_variant(name, template, model, soil_cells, depth, args, dt, in_place=len(names) == 1)
             except Exception as exc:
                 r = {"variant": name, "particles": template.n, "error": f"{type(exc).__name__}: {exc}"}
             rows.append(r)
