@@ -2,15 +2,16 @@
 
     python tools/make_results.py --paper runs/paper \
         --convergence paper=runs/c07_paper fine=runs/c07_fine finer=runs/c07_finer \
-        --domain runs/c07_x2 --out docs/results \
+        --domain runs/c07_x2 --out docs/results [--fine runs/fine] [--honeycomb runs/hc] \
         [--previous-convergence docs/results/convergence_previous_coupling.csv]
 
 Writes (all small, meant for git): ``summary_paper.csv`` (the matrix summary),
 ``fig10_slope.png``, ``fig11_vertical_speed.png``, ``fig12_horizontal_speed.png``
 (maxima of Legs 1 and 3), ``soil3_slopes_*.png`` (Figs. 6, 8, 9 for cases 7–9),
 ``convergence.csv`` + ``convergence.png`` (case 7 peak leg loads vs cell size),
-``domain.csv`` (case 7 on the lander box and on the box doubled horizontally), and
-``results.json`` with every number quoted in docs/results/README.md.
+``domain.csv`` (case 7 on the lander box and on the box doubled horizontally),
+``summary_fine.csv`` + ``fine/`` (the matrix at 0.05 m) and ``results.json`` with every
+number quoted in docs/results/README.md (entries not made again by a call are kept).
 """
 
 from __future__ import annotations
@@ -48,6 +49,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--paper", type=Path, help="matrix output folder of cases/paper")
     ap.add_argument("--honeycomb", type=Path, help="matrix output folder of cases/paper_honeycomb")
+    ap.add_argument("--fine", type=Path, help="matrix output folder of cases/paper at `fine`")
     ap.add_argument("--convergence", nargs="*", default=[], help="label=run_dir of case 7 at each resolution")
     ap.add_argument("--domain", type=Path, help="run folder of case 7 on the doubled domain")
     ap.add_argument("--previous-convergence", type=Path,
@@ -64,8 +66,11 @@ def main() -> None:
 
     out = a.out
     out.mkdir(parents=True, exist_ok=True)
-    res: dict = {}
+    # entries of an earlier call that this one does not make again are kept
+    prev_res = out / "results.json"
+    res: dict = json.loads(prev_res.read_text()) if prev_res.is_file() else {}
     if a.paper:
+        res["figures"] = []
         shutil.copy(a.paper / "summary.csv", out / "summary_paper.csv")
         for p in plot_matrix_summary(a.paper / "summary.csv", out):
             res.setdefault("figures", []).append(p.name)
@@ -91,6 +96,18 @@ def main() -> None:
             s = d / "summary.json"
             if s.is_file():
                 res["honeycomb"][d.name] = _leg_peaks(json.loads(s.read_text()))
+    if a.fine:
+        shutil.copy(a.fine / "summary.csv", out / "summary_fine.csv")
+        fd = out / "fine"
+        fd.mkdir(exist_ok=True)
+        plot_matrix_summary(a.fine / "summary.csv", fd)
+        res["fine"] = {}
+        for d in sorted(a.fine.glob("case_*")):
+            s = d / "summary.json"
+            if s.is_file():
+                sj = json.loads(s.read_text())
+                res["fine"][d.name] = {**_leg_peaks(sj), "wall_time_s": sj.get("wall_time_s"),
+                                       "steps": sj.get("steps"), "tipped": sj.get("tipped")}
     if a.convergence:
         rows = []
         for item in a.convergence:
