@@ -86,28 +86,22 @@ def main() -> None:
                 res["paper"][d.name] = {**_leg_peaks(sj), "wall_time_s": sj.get("wall_time_s"),
                                         "steps": sj.get("steps"), "tipped": sj.get("tipped"),
                                         "max_body_acceleration_g": sj.get("max_body_acceleration_g")}
-    if a.honeycomb:
-        shutil.copy(a.honeycomb / "summary.csv", out / "summary_paper_honeycomb.csv")
-        hc = out / "honeycomb"
-        hc.mkdir(exist_ok=True)
-        plot_matrix_summary(a.honeycomb / "summary.csv", hc)
-        res["honeycomb"] = {}
-        for d in sorted(a.honeycomb.glob("case_*")):
-            s = d / "summary.json"
-            if s.is_file():
-                res["honeycomb"][d.name] = _leg_peaks(json.loads(s.read_text()))
-    if a.fine:
-        shutil.copy(a.fine / "summary.csv", out / "summary_fine.csv")
-        fd = out / "fine"
-        fd.mkdir(exist_ok=True)
-        plot_matrix_summary(a.fine / "summary.csv", fd)
-        res["fine"] = {}
-        for d in sorted(a.fine.glob("case_*")):
+    for key, src, csv_name, sub, full in (("honeycomb", a.honeycomb, "summary_paper_honeycomb.csv", "honeycomb", False),
+                                          ("fine", a.fine, "summary_fine.csv", "fine", True)):
+        if src is None:
+            continue
+        shutil.copy(src / "summary.csv", out / csv_name)
+        (out / sub).mkdir(exist_ok=True)
+        plot_matrix_summary(src / "summary.csv", out / sub)
+        res[key] = {}
+        for d in sorted(src.glob("case_*")):
             s = d / "summary.json"
             if s.is_file():
                 sj = json.loads(s.read_text())
-                res["fine"][d.name] = {**_leg_peaks(sj), "wall_time_s": sj.get("wall_time_s"),
-                                       "steps": sj.get("steps"), "tipped": sj.get("tipped")}
+                res[key][d.name] = _leg_peaks(sj)
+                if full:
+                    res[key][d.name].update(wall_time_s=sj.get("wall_time_s"), steps=sj.get("steps"),
+                                            tipped=sj.get("tipped"))
     if a.convergence:
         rows = []
         for item in a.convergence:
