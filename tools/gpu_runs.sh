@@ -4,6 +4,9 @@
 #
 #   bash tools/gpu_runs.sh STAGE OUT_DIR
 #
+# A kernel cache built here without a GPU (python tools/build_kernel_cache.py --out .wpcache)
+# and exported there (WARP_CACHE_PATH=$PWD/.wpcache) spares a fresh machine the compilation.
+#
 # stages (wall times measured on one H100 80GB with the previous footpad coupling):
 #   paper     21 cases at `paper`                                  (~2 min)
 #   honeycomb the 21 cases with honeycomb cartridges at `paper`    (~1.5 min)
