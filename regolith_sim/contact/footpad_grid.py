@@ -212,7 +212,8 @@ def pad_save_box_kernel(
     box_base: wp.array(dtype=wp.vec3i),
 ):
     """Copy the node velocities of each pad's box (after ``grid_update``) so that every
-    contact iteration starts from the same grid state; record the box's first node."""
+    contact iteration starts from the same grid state; record the box's first node
+    (``box_base``, read by the collision and correction passes of the step)."""
     q, a, b, c = wp.tid()
     base = _box_base(pad_x[q], pad_axis[q], geom[q], origin, inv_h, half)
     if a == 0 and b == 0 and c == 0:
@@ -239,9 +240,8 @@ def pad_collide_kernel(
     band: float,
     origin: wp.vec3,
     h: float,
-    inv_h: float,
     dims: wp.vec3i,
-    half: wp.vec3i,
+    box_base: wp.array(dtype=wp.vec3i),
     impulse: wp.array(dtype=wp.vec3),
     contact_mass: wp.array(dtype=float),
     added_mass: wp.array(dtype=wp.mat33),
@@ -256,7 +256,7 @@ def pad_collide_kernel(
     (``m n nᵀ`` for a sliding node, ``m I`` for a sticking one: the derivative of the
     node's impulse with respect to the pad velocity)."""
     q, a, b, c = wp.tid()
-    base = _box_base(pad_x[q], pad_axis[q], geom[q], origin, inv_h, half)
+    base = box_base[q]
     i = base[0] + a
     j = base[1] + b
     k = base[2] + c
@@ -308,9 +308,7 @@ def pad_correct_kernel(
     geom: wp.array(dtype=PadGeom),
     origin: wp.vec3,
     h: float,
-    inv_h: float,
-    dims: wp.vec3i,
-    half: wp.vec3i,
+    box_base: wp.array(dtype=wp.vec3i),
     impulse: wp.array(dtype=wp.vec3),
     box_imp: wp.array4d(dtype=wp.vec3),
     box_flag: wp.array4d(dtype=wp.int32),
@@ -323,7 +321,7 @@ def pad_correct_kernel(
     flag = box_flag[q, a, b, c]
     if flag == 0:
         return
-    base = _box_base(pad_x[q], pad_axis[q], geom[q], origin, inv_h, half)
+    base = box_base[q]
     i = base[0] + a
     j = base[1] + b
     k = base[2] + c
@@ -463,7 +461,7 @@ class FootpadGridContact:
         self.contact_mass.zero_()
         self.added_mass.zero_()
         args = (solver.grid.mass, solver.grid.vel, self.box_v, self.pad_x0, self.axis, self.pad_vel,
-                self.geom, self.friction, self.band, m.origin, m.h, m.inv_h, m.grid_dims, self.half,
+                self.geom, self.friction, self.band, m.origin, m.h, m.grid_dims, self.box_base,
                 self.impulse, self.contact_mass, self.added_mass, self.box_imp, self.box_flag)
         # the collision pass runs iterations + 1 times a step with the same arguments: replay
         # a recorded launch instead of packing them again
@@ -481,7 +479,8 @@ class FootpadGridContact:
         solved by fixed-point iterations, the contact soil mass carried with the pad inside
         the step, the contact nodes moved to the pad's end velocity; the lander ends
         advanced over ``dt`` and ``force`` holds the soil's mean force on each pad (N).
-        Device work only."""
+        Device work, except one host read of the contact mass with ``skip_free_steps`` and
+        what the lander's own integration needs (copies to a host lander)."""
         t0 = time.perf_counter()
         try:
             self._apply(solver, dt)
@@ -513,8 +512,7 @@ class FootpadGridContact:
             wp.copy(self.v_end if k == self.iterations else self.pad_vel, L.pad_velocities())
         wp.launch(pad_correct_kernel, dim=self.box, device=self.device,
                   inputs=[solver.grid.mass, solver.grid.vel, self.pad_x0, self.axis, self.pad_vel, self.v_end,
-                          self.geom, m.origin, m.h, m.inv_h, m.grid_dims, self.half, self.impulse, self.box_imp,
-                          self.box_flag])
+                          self.geom, m.origin, m.h, self.box_base, self.impulse, self.box_imp, self.box_flag])
         self._set_force(dt)
 
     # ------------------------------------------------------------------ host-side views
