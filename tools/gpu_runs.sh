@@ -15,7 +15,7 @@
 #   domain    case 7 at `paper` on the box doubled horizontally    (~20 s)
 #   finer     21 cases at `finer` (repeat until all are done)      (~12 min in total)
 #   bench     step benchmark at 1 M, 8 M, 32 M particles           (~2 min)
-#   largest   step benchmark at 150 M and 300 M particles          (~3 min)
+#   largest   step benchmark at 250 M and 350 M particles, one process each (LARGEST_SIZES)
 #   newton    regolith_sim (its step as a CUDA graph) against Newton's implicit MPM, then
 #             regolith_sim alone with plain launches                (~4 min; needs `newton`)
 #   summary   tar of every summary.csv, summary.json, timeseries.csv and JSON file under OUT_DIR
@@ -35,7 +35,11 @@ case "$stage" in
   domain)  run "${REG[@]}" run cases/convergence/case_07_domain_x2.toml --out "$out/c07_x2" --resolution paper --device cuda --frame-rate 0 --no-progress ;;
   finer)   run timeout "${FINER_TIMEOUT:-540}" "${REG[@]}" matrix cases/paper --out "$out/finer" --resolution finer --device cuda --frame-rate 0 --no-progress || true ;;
   bench)   run python3 tools/bench_gpu.py --device cuda:0 --sizes 1e6,8e6,32e6 --variants reference,red4-rot --profile --json "$out/bench.json" ;;
-  largest) run python3 tools/bench_gpu.py --device cuda:0 --sizes 150e6,300e6 --variants red4-rot --steps 5 --warmup 2 --no-check --json "$out/bench_largest.json" ;;
+  largest) # one process per size: the memory pool keeps what a size freed
+           for n in ${LARGEST_SIZES:-250e6 350e6}; do
+             run python3 tools/bench_gpu.py --device cuda:0 --sizes "$n" --variants red4-rot --steps 5 --warmup 2 --no-check \
+               --json "$out/bench_largest_$n.json" || echo "size $n failed (exit $?)" >&2
+           done ;;
   newton)  run python3 tools/bench_newton.py --device cuda:0 --cell 0.05,0.025 --duration 0.3 --newton-dt 0.001,0.0025 \
              --graph | tee "$out/newton.jsonl"
            run python3 tools/bench_newton.py --device cuda:0 --cell 0.05,0.025 --duration 0.3 --only ours \
