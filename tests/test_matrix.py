@@ -213,6 +213,60 @@ def test_run_matrix_resumes_and_records_failures(tmp_path, raw_hash):
     assert (out / "case_02" / "summary.json").exists()
 
 
+def _settlings(keys, cache_size):
+    """Settlings of a least-recently-used block cache of ``cache_size`` for cases run in this order."""
+    from collections import OrderedDict
+
+    cache, n = OrderedDict(), 0
+    for k in keys:
+        if k in cache:
+            cache.move_to_end(k)
+            continue
+        n += 1
+        cache[k] = True
+        while len(cache) > cache_size:
+            cache.popitem(last=False)
+    return n
+
+
+def test_paper_cases_run_grouped_by_soil_block():
+    from regolith_sim.sim.coupled import SETTLED_CACHE_SIZE
+
+    paths = mx.find_cases(ROOT / "cases" / "paper")
+    keys = [mx.soil_block_key(p, "finer") for p in paths]
+    assert len(set(keys)) == 9 and None not in keys          # 3 soils x 3 slopes
+    order = mx.execution_order(keys)
+    assert sorted(order) == list(range(21))
+    names = [paths[i].stem for i in order]
+    assert names[:7] == ["case_01", "case_02", "case_10", "case_13", "case_16", "case_19", "case_03"]
+    assert _settlings(keys, SETTLED_CACHE_SIZE) == 12                        # in name order
+    assert _settlings([keys[i] for i in order], SETTLED_CACHE_SIZE) == 9     # once per block
+    assert _settlings([keys[i] for i in order], 1) == 9
+    # the resolution is part of the block; a rigid-ground case has none and keeps its place
+    assert mx.soil_block_key(paths[0], "fine") != mx.soil_block_key(paths[0], "finer")
+    assert mx.execution_order([None, "a", None, "a"]) == [0, 1, 3, 2]
+
+
+def test_run_matrix_runs_block_groups_together(tmp_path, raw_hash):
+    cases = tmp_path / "cases"
+    cases.mkdir()
+    for i, (soil, slope) in enumerate([("soil1", 0), ("soil1", 5), ("soil2", 0), ("soil1", 5), ("soil1", 0)]):
+        (cases / f"case_{i + 1:02d}.toml").write_text(
+            f'kind = "case"\nname = "case_{i + 1:02d}"\nlander = "cel_study"\n[touchdown]\nvertical_speed = 2.0\n'
+            f'horizontal_speed = 0.0\n[terrain]\nkind = "mpm"\nterrain = "lander_box"\nsoil = "{soil}"\n'
+            f'slope_deg = {slope}\n')
+    out = tmp_path / "out"
+    ran = []
+
+    def runner(path, out_dir, **kw):
+        ran.append(Path(path).stem)
+        return fake_run(path, out_dir, **kw)
+
+    mx.run_matrix(cases, out, runner=runner, progress=False, plots=False)
+    assert ran == ["case_01", "case_05", "case_02", "case_04", "case_03"]
+    assert [r["case"] for r in mx.read_summary_csv(out / "summary.csv")] == [f"case_{i:02d}" for i in range(1, 6)]
+
+
 def test_invalid_case_is_recorded_not_raised(tmp_path):
     cases = tmp_path / "cases"
     cases.mkdir()
