@@ -14,6 +14,10 @@ import argparse
 import sys
 from typing import Sequence
 
+#: s of simulated time between checkpoints by default (regolith_sim.sim.checkpoint.DEFAULT_INTERVAL;
+#: not imported here so that ``--help`` stays fast; a test keeps the two equal)
+_DEFAULT_CHECKPOINT_INTERVAL = 0.25
+
 
 def _floats(text: str) -> list[float]:
     try:
@@ -40,7 +44,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--resolution", default=None, help="coarse | paper | fine | finer (MPM cases)")
     r.add_argument("--resume", action="store_true", help="continue from the last checkpoint in --out")
     r.add_argument("--checkpoint-interval", type=float, default=None, metavar="SECONDS",
-                   help="MPM: checkpoint every SECONDS of simulated time (default: the case's, else 0.1; 0: none)")
+                   help="MPM: checkpoint every SECONDS of simulated time (default: the case's, else "
+                        f"{_DEFAULT_CHECKPOINT_INTERVAL:g}; 0: none)")
     r.add_argument("--keep-checkpoint", action="store_true", help="keep the last checkpoint after a finished run")
     r.add_argument("--frame-rate", type=float, default=None,
                    help="VTK frames per simulated second (default: the case's; 0: none)")

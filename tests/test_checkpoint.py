@@ -48,6 +48,8 @@ def test_killed_run_resumes_to_the_uninterrupted_result(tmp_path):
     interval = 0.04
     run_case_file(case, ref, progress=False, checkpoint_interval=interval)
     assert not (ref / ckpt.CHECKPOINT_FILE).exists()          # a finished run removes its checkpoint
+    parts = json.loads((ref / "summary.json").read_text())["wall_time_parts_s"]
+    assert 0.0 < parts["checkpoints"] < parts["stepping"]     # three checkpoints, timed inside the loop
 
     # the same run in a subprocess, killed once its first checkpoint is on disk
     env = dict(os.environ, REGOLITH_VERBOSE="")
@@ -118,3 +120,9 @@ def test_checkpoint_file_round_trip(tmp_path):
     with pytest.raises(ConfigError) as info:
         ckpt.load_checkpoint(tmp_path / "bad.npz")
     assert info.value.field == "resume"
+
+
+def test_cli_help_names_the_default_checkpoint_interval():
+    from regolith_sim import cli
+
+    assert cli._DEFAULT_CHECKPOINT_INTERVAL == ckpt.DEFAULT_INTERVAL

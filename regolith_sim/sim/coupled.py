@@ -417,7 +417,10 @@ def run_coupled_case(case, out_dir: str | Path | None, device: str | None = None
             frames_soil.particles(t, pts, data)
             frames_lander.polydata(t, _lander_frame(lm, lstate, R_st, meshes, collider))
 
+        ck_wall = [0.0]  # s of wall time spent writing checkpoints
+
         def save(t: float) -> None:
+            t0 = time.perf_counter()
             check_soil(solver, state, step, t)
             check_lander(lstate, lm, step, t)
             scal, rec_arrays = ckpt.recorder_state(rec)
@@ -435,6 +438,7 @@ def run_coupled_case(case, out_dir: str | Path | None, device: str | None = None
                     "next_checkpoint": next_ck, "lander_substeps": lander.substeps,
                     "absorbing_on": int(solver._absorbing_on), "recorder": scal}
             ckpt.save_checkpoint(ck_file, meta, arrays)
+            ck_wall[0] += time.perf_counter() - t0
 
         if restart is None:
             write_frame(0.0)
@@ -511,7 +515,7 @@ def run_coupled_case(case, out_dir: str | Path | None, device: str | None = None
             final_tilt_deg=rec.final_tilt, wall_time_s=wall, steps=step, simulated_s=t,
             lander_substeps=lander.substeps,
             wall_time_parts_s={"setup": t_setup, "stepping": time.perf_counter() - t_loop,
-                    "contacts": collider.wall_s})
+                    "contacts": collider.wall_s, "checkpoints": ck_wall[0]})
         if out is not None:
             write_outputs(case, out, rec.writer, summary)
             if write_plots:
