@@ -2,15 +2,17 @@
 
     python tools/make_results.py --paper runs/paper \
         --convergence paper=runs/c07_paper fine=runs/c07_fine finer=runs/c07_finer \
-        --domain runs/c07_x2 --out docs/results [--fine runs/fine] [--honeycomb runs/hc] \
-        [--previous-convergence docs/results/convergence_previous_coupling.csv]
+        --domain runs/c07_x2 --out docs/results [--fine runs/fine] [--finer runs/finer] \
+        [--honeycomb runs/hc] [--previous-convergence docs/results/convergence_previous_coupling.csv]
 
 Writes (all small, meant for git): ``summary_paper.csv`` (the matrix summary),
 ``fig10_slope.png``, ``fig11_vertical_speed.png``, ``fig12_horizontal_speed.png``
 (maxima of Legs 1 and 3), ``soil3_slopes_*.png`` (Figs. 6, 8, 9 for cases 7–9),
 ``convergence.csv`` + ``convergence.png`` (case 7 peak leg loads vs cell size),
 ``domain.csv`` (case 7 on the lander box and on the box doubled horizontally),
-``summary_fine.csv`` + ``fine/`` (the matrix at 0.05 m) and ``results.json`` with every
+``summary_fine.csv`` + ``fine/`` (the matrix at 0.05 m), ``summary_finer.csv`` + ``finer/``
+(at 0.025 m), ``matrix_resolution.png`` (the matrix's peaks at every resolution given, by
+case) and ``results.json`` with every
 number quoted in docs/results/README.md (entries not made again by a call are kept).
 """
 
@@ -45,11 +47,36 @@ def _write_csv(path: Path, rows: list[dict]) -> None:
         w.writerows(rows)
 
 
+def _plot_matrix_resolution(levels, path: Path, plt) -> None:
+    """Peaks of Legs 1 and 3 and Leg 1's penetration for every case, one marker per resolution."""
+    fig, ax = plt.subplots(3, 1, figsize=(10, 8.5), sharex=True)
+    items = (("leg1_max_axial_compression_N", 1e-3, "Leg 1 max axial [kN]"),
+             ("leg3_max_axial_compression_N", 1e-3, "Leg 3 max axial [kN]"),
+             ("leg1_max_penetration_m", 1e2, "Leg 1 max penetration [cm]"))
+    for j, (label, f) in enumerate(levels):
+        with f.open() as fh:
+            rows = [r for r in csv.DictReader(fh) if r.get("status", "ok") == "ok"]
+        x = np.array([int(r["case"].split("_")[-1]) for r in rows]) + (j - (len(levels) - 1) / 2) * 0.2
+        for a_, (col, scale, _) in zip(ax, items):
+            a_.plot(x, [float(r[col]) * scale for r in rows], "os^"[j % 3], label=label)
+    for a_, (_, _, ylab) in zip(ax, items):
+        a_.set_ylabel(ylab)
+        a_.grid(True, alpha=0.3)
+    ax[0].legend(ncol=len(levels))
+    ax[-1].set_xlabel("case (Table 3 No.)")
+    ax[-1].set_xticks(range(1, 22))
+    fig.suptitle("The 21 paper cases at each resolution (maxima over 1.0 s)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--paper", type=Path, help="matrix output folder of cases/paper")
     ap.add_argument("--honeycomb", type=Path, help="matrix output folder of cases/paper_honeycomb")
     ap.add_argument("--fine", type=Path, help="matrix output folder of cases/paper at `fine`")
+    ap.add_argument("--finer", type=Path, help="matrix output folder of cases/paper at `finer`")
     ap.add_argument("--convergence", nargs="*", default=[], help="label=run_dir of case 7 at each resolution")
     ap.add_argument("--domain", type=Path, help="run folder of case 7 on the doubled domain")
     ap.add_argument("--previous-convergence", type=Path,
@@ -87,7 +114,8 @@ def main() -> None:
                                         "steps": sj.get("steps"), "tipped": sj.get("tipped"),
                                         "max_body_acceleration_g": sj.get("max_body_acceleration_g")}
     for key, src, csv_name, sub, full in (("honeycomb", a.honeycomb, "summary_paper_honeycomb.csv", "honeycomb", False),
-                                          ("fine", a.fine, "summary_fine.csv", "fine", True)):
+                                          ("fine", a.fine, "summary_fine.csv", "fine", True),
+                                          ("finer", a.finer, "summary_finer.csv", "finer", True)):
         if src is None:
             continue
         shutil.copy(src / "summary.csv", out / csv_name)
@@ -102,6 +130,10 @@ def main() -> None:
                 if full:
                     res[key][d.name].update(wall_time_s=sj.get("wall_time_s"), steps=sj.get("steps"),
                                             tipped=sj.get("tipped"))
+    levels = [(lab, out / f) for lab, f in (("paper, 0.1 m", "summary_paper.csv"), ("fine, 0.05 m", "summary_fine.csv"),
+                                            ("finer, 0.025 m", "summary_finer.csv")) if (out / f).is_file()]
+    if len(levels) > 1:
+        _plot_matrix_resolution(levels, out / "matrix_resolution.png", plt)
     if a.convergence:
         rows = []
         for item in a.convergence:
