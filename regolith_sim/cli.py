@@ -14,9 +14,9 @@ import argparse
 import sys
 from typing import Sequence
 
-#: s of simulated time between checkpoints by default (regolith_sim.sim.checkpoint.DEFAULT_INTERVAL;
+#: s of wall time between checkpoints by default (regolith_sim.sim.checkpoint.DEFAULT_WALL_INTERVAL;
 #: not imported here so that ``--help`` stays fast; a test keeps the two equal)
-_DEFAULT_CHECKPOINT_INTERVAL = 0.25
+_DEFAULT_CHECKPOINT_WALL_INTERVAL = 120.0
 
 
 def _floats(text: str) -> list[float]:
@@ -44,8 +44,12 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--resolution", default=None, help="coarse | paper | fine | finer (MPM cases)")
     r.add_argument("--resume", action="store_true", help="continue from the last checkpoint in --out")
     r.add_argument("--checkpoint-interval", type=float, default=None, metavar="SECONDS",
-                   help="MPM: checkpoint every SECONDS of simulated time (default: the case's, else "
-                        f"{_DEFAULT_CHECKPOINT_INTERVAL:g}; 0: none)")
+                   help="MPM: checkpoint every SECONDS of simulated time (default: the case's, else by "
+                        "wall time, see --checkpoint-wall-interval; 0: none)")
+    r.add_argument("--checkpoint-wall-interval", type=float, default=None, metavar="SECONDS",
+                   help="MPM, without a simulated interval: checkpoint every SECONDS of wall time (default: "
+                        f"the case's, else {_DEFAULT_CHECKPOINT_WALL_INTERVAL:g}; at least 20 times the last "
+                        "checkpoint's write time)")
     r.add_argument("--keep-checkpoint", action="store_true", help="keep the last checkpoint after a finished run")
     r.add_argument("--frame-rate", type=float, default=None,
                    help="VTK frames per simulated second (default: the case's; 0: none)")
@@ -139,7 +143,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             run_case_file(args.case, args.out, device=args.device, resolution=args.resolution,
                           resume=args.resume, progress=not args.no_progress, frame_rate=args.frame_rate,
                           checkpoint_interval=args.checkpoint_interval, keep_checkpoint=args.keep_checkpoint,
-                          duration=args.duration, settle=not args.no_settle)
+                          duration=args.duration, settle=not args.no_settle,
+                          checkpoint_wall_interval=args.checkpoint_wall_interval)
             _print_outputs(args.out)
         elif args.command == "matrix":
             from regolith_sim.sim.matrix import run_matrix

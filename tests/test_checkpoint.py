@@ -122,7 +122,24 @@ def test_checkpoint_file_round_trip(tmp_path):
     assert info.value.field == "resume"
 
 
-def test_cli_help_names_the_default_checkpoint_interval():
+def test_cli_help_names_the_default_checkpoint_wall_interval():
     from regolith_sim import cli
 
-    assert cli._DEFAULT_CHECKPOINT_INTERVAL == ckpt.DEFAULT_INTERVAL
+    assert cli._DEFAULT_CHECKPOINT_WALL_INTERVAL == ckpt.DEFAULT_WALL_INTERVAL
+
+
+def test_checkpoints_by_wall_time(tmp_path):
+    case = coarse_case(tmp_path, frame_rate=0.0)
+    a = run_case_file(case, tmp_path / "a", progress=False)   # default: every 120 s of wall time
+    assert a["wall_time_parts_s"]["checkpoints"] == 0.0       # a run shorter than that writes none
+    b = run_case_file(case, tmp_path / "b", progress=False, checkpoint_wall_interval=1e-3, keep_checkpoint=True)
+    parts = b["wall_time_parts_s"]
+    ck = ckpt.load_checkpoint(tmp_path / "b" / ckpt.CHECKPOINT_FILE)
+    assert parts["checkpoints"] > 0.0 and 0.0 < ck.meta["t"] < 0.15
+    # at least WALL_COST_FACTOR times its own write time between two checkpoints
+    assert parts["checkpoints"] < 0.25 * parts["stepping"], parts
+    # where the checkpoints fall does not change the result
+    assert (tmp_path / "b" / "timeseries.csv").read_bytes() == (tmp_path / "a" / "timeseries.csv").read_bytes()
+    with pytest.raises(ConfigError) as info:
+        run_case_file(case, tmp_path / "c", progress=False, checkpoint_wall_interval=-1.0)
+    assert info.value.field == "checkpoint_wall_interval" and "> 0 s of wall time" in str(info.value)

@@ -190,6 +190,8 @@ def test_malformed_documents_raise_config_error_naming_the_field(workdir):
     ('kind = "matrix"\nname = "m"\n[axes]\nvertical_speed = [1.0]\n[table]\ncolumns = ["vertical_speed"]\n'
      'rows = [[2.0]]\n', "table.rows[0]"),
     ('kind = "matrix"\nname = "m"\n[axes]\nspeed = [1.0]\n', "axes.speed"),
+    ('kind = "case"\nname = "c"\nlander = "cel_study"\n[touchdown]\nvertical_speed = 2.0\n'
+     '[terrain]\nkind = "rigid"\n[output]\ncheckpoint_wall_interval = 0.0\n', "output.checkpoint_wall_interval"),
 ])
 def test_known_errors_name_their_field(tmp_path, text, field):
     p = tmp_path / "f.toml"

@@ -103,7 +103,11 @@ class OutputConfig(StrictModel):
     timeseries_rate: float = Field(1000.0, gt=0.0, le=1.0e6, description="rows per simulated second")
     frame_rate: float = Field(50.0, ge=0.0, le=1.0e5, description="VTK frames per simulated second (MPM mode; 0: none)")
     checkpoint_interval: float | None = Field(None, ge=0.0, le=600.0,
-                                              description="s of simulated time between checkpoints (MPM); 0: none")
+                                              description="s of simulated time between checkpoints (MPM); 0: none; "
+                                                          "unset: by wall time (checkpoint_wall_interval)")
+    checkpoint_wall_interval: float | None = Field(None, gt=0.0, le=86400.0,
+                                                   description="s of wall time between checkpoints (MPM) when "
+                                                               "checkpoint_interval is unset; default 120")
 
 
 class IntegratorConfig(StrictModel):

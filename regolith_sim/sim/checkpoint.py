@@ -6,7 +6,7 @@ file). It holds
 
 * ``__meta__``: JSON text (as bytes) with the format number :data:`FORMAT`, the package
   version, the time it was written, the case name, the run key (SHA-256 of the resolved
-  case with its lander, the resolution, frame rate, duration and checkpoint interval:
+  case with its lander, the resolution, frame rate, duration and checkpoint policy:
   :func:`run_key`), the resolved configuration as TOML text, and the loop counters: step,
   simulated time t, time step dt, next output row, frame and checkpoint times, the
   lander's host ``time`` and sub-step count, and the scalar state of the
@@ -45,14 +45,19 @@ import numpy as np
 from regolith_sim.config.errors import ConfigError
 from regolith_sim.io.atomic import atomic_open, json_default
 
-__all__ = ["FORMAT", "CHECKPOINT_FILE", "DEFAULT_INTERVAL", "Checkpoint", "run_key", "save_checkpoint",
+__all__ = ["FORMAT", "CHECKPOINT_FILE", "DEFAULT_WALL_INTERVAL", "WALL_COST_FACTOR", "Checkpoint", "run_key", "save_checkpoint",
            "load_checkpoint", "checkpoint_path", "soil_arrays", "restore_soil", "lander_arrays", "restore_lander",
            "recorder_state", "restore_recorder", "checkpoint_bytes"]
 
 FORMAT = 1
 CHECKPOINT_FILE = "checkpoint.npz"
-#: s of simulated time between checkpoints when neither the case nor the CLI sets it
-DEFAULT_INTERVAL = 0.25  # s of simulated time: four checkpoints in a 1 s touchdown
+#: s of wall time between checkpoints when neither the case nor the CLI sets a simulated
+#: interval: a run loses at most this much work when it is killed, and one shorter than
+#: this writes none (a checkpoint of the 14 M-particle `finer` block takes about 4 s)
+DEFAULT_WALL_INTERVAL = 120.0
+#: the wall-time policy waits at least this many times the last checkpoint's own write
+#: time, so that writing checkpoints takes at most 1/WALL_COST_FACTOR of the run
+WALL_COST_FACTOR = 20.0
 _RECORDER_SKIP = ("model", "placement", "writer", "last_v")
 
 

@@ -14,7 +14,8 @@
    at ``output.timeseries_rate``, VTK frames at ``output.frame_rate``, a finite check of
    the soil and lander state every few steps and a guard against a collapsing time step
    (either stops the run with step, quantity and place), checkpoints every
-   ``checkpoint_interval`` s of simulated time (``resume`` continues from the last one).
+   ``checkpoint_interval`` s of simulated time or, by default, every couple of minutes of
+   wall time (``resume`` continues from the last one).
 4. Outputs (all written atomically): ``timeseries.csv``, ``summary.json``,
    ``config.resolved.toml``, ``vtk/soil.pvd`` + ``vtk/lander.pvd``, case plots.
 
@@ -307,19 +308,24 @@ def run_coupled_case(case, out_dir: str | Path | None, device: str | None = None
                      progress: bool = True, max_steps: int | None = None, duration: float | None = None,
                      frame_rate: float | None = None, write_plots: bool = True, settle: bool = True,
                      resume: bool = False, checkpoint_interval: float | None = None,
-                     keep_checkpoint: bool = False, on_step=None, dt_collapse_factor: float = 1e-3
-                     ) -> dict[str, Any]:
+                     keep_checkpoint: bool = False, on_step=None, dt_collapse_factor: float = 1e-3,
+                     checkpoint_wall_interval: float | None = None) -> dict[str, Any]:
     """Run one coupled lander–soil case; return its summary (see docs/outputs.md).
 
     ``frame_rate``: VTK frames per simulated second (default: the case's
     ``output.frame_rate``; 0 writes no VTK). ``settle=False`` skips the geostatic settling
     stage (for smoke tests). ``max_steps``/``duration`` cut the run short.
 
-    Checkpoints (:mod:`regolith_sim.sim.checkpoint`, with ``out_dir`` only): every
-    ``checkpoint_interval`` s of simulated time (default: the case's
-    ``output.checkpoint_interval`` if it has one, else
-    :data:`~regolith_sim.sim.checkpoint.DEFAULT_INTERVAL`; 0: none) the whole state goes
-    to ``out_dir/checkpoint.npz``, after the soil and lander passed the finite checks.
+    Checkpoints (:mod:`regolith_sim.sim.checkpoint`, with ``out_dir`` only): the whole
+    state goes to ``out_dir/checkpoint.npz``, after the soil and lander passed the finite
+    checks, every ``checkpoint_interval`` s of simulated time (default: the case's
+    ``output.checkpoint_interval``; 0: none) or, where neither sets one, by wall time:
+    once ``checkpoint_wall_interval`` s (default: the case's
+    ``output.checkpoint_wall_interval``, else
+    :data:`~regolith_sim.sim.checkpoint.DEFAULT_WALL_INTERVAL`) and at least
+    :data:`~regolith_sim.sim.checkpoint.WALL_COST_FACTOR` times the last write have passed
+    since the stepping began or the last checkpoint. Where a checkpoint falls does not
+    change the results.
     ``resume``: continue from that checkpoint (a missing one starts at t = 0; one of
     another configuration is a ConfigError); the VTK series drop the frames after it. A
     finished run deletes its checkpoint unless ``keep_checkpoint``; a run stopped by a
@@ -349,16 +355,22 @@ def run_coupled_case(case, out_dir: str | Path | None, device: str | None = None
     ck_dt = checkpoint_interval
     if ck_dt is None:
         ck_dt = getattr(case.output, "checkpoint_interval", None)
-    if ck_dt is None:
-        ck_dt = ckpt.DEFAULT_INTERVAL
-    ck_dt = float(ck_dt)
-    if not (ck_dt >= 0.0 and math.isfinite(ck_dt)):
-        raise ConfigError(f"{ck_dt} is out of range (allowed: >= 0 s of simulated time; 0: no checkpoints)",
-                          field="checkpoint_interval")
-    ck_file = ckpt.checkpoint_path(out) if (out is not None and ck_dt > 0.0) else None
+    if ck_dt is not None:
+        ck_dt = float(ck_dt)
+        if not (ck_dt >= 0.0 and math.isfinite(ck_dt)):
+            raise ConfigError(f"{ck_dt} is out of range (allowed: >= 0 s of simulated time; 0: no checkpoints)",
+                              field="checkpoint_interval")
+    ck_wall_dt = checkpoint_wall_interval
+    if ck_wall_dt is None:
+        ck_wall_dt = getattr(case.output, "checkpoint_wall_interval", None)
+    ck_wall_dt = float(ckpt.DEFAULT_WALL_INTERVAL if ck_wall_dt is None else ck_wall_dt)
+    if not (ck_wall_dt > 0.0 and math.isfinite(ck_wall_dt)):
+        raise ConfigError(f"{ck_wall_dt} is out of range (allowed: > 0 s of wall time)",
+                          field="checkpoint_wall_interval")
+    ck_file = ckpt.checkpoint_path(out) if (out is not None and ck_dt != 0.0) else None
     res_name = resolution or case.terrain.resolution
-    key = ckpt.run_key(case.resolved(), resolution=res_name, frame_rate=fps, duration=T, checkpoint_interval=ck_dt,
-                       settle=bool(settle))
+    key = ckpt.run_key(case.resolved(), resolution=res_name, frame_rate=fps, duration=T,
+                       checkpoint_interval=ck_dt if ck_dt is not None else "wall", settle=bool(settle))
     restart = None
     if out is not None and resume and ckpt.checkpoint_path(out).is_file():
         restart = ckpt.load_checkpoint(ckpt.checkpoint_path(out), key=key)
@@ -377,7 +389,7 @@ def run_coupled_case(case, out_dir: str | Path | None, device: str | None = None
         dt_frame = 1.0 / fps if fps > 0.0 else math.inf
         dt_guard = DtGuard(dt_collapse_factor)
         t, step = 0.0, 0
-        next_row, next_frame, next_ck = dt_row, dt_frame, ck_dt
+        next_row, next_frame, next_ck = dt_row, dt_frame, (ck_dt if ck_dt is not None else math.inf)
         dt = 0.0
         if restart is not None:
             m = restart.meta
@@ -417,7 +429,7 @@ def run_coupled_case(case, out_dir: str | Path | None, device: str | None = None
             frames_soil.particles(t, pts, data)
             frames_lander.polydata(t, _lander_frame(lm, lstate, R_st, meshes, collider))
 
-        ck_wall = [0.0]  # s of wall time spent writing checkpoints
+        ck_wall = [0.0, 0.0]  # s of wall time spent writing checkpoints: all, the last one
 
         def save(t: float) -> None:
             t0 = time.perf_counter()
@@ -438,7 +450,8 @@ def run_coupled_case(case, out_dir: str | Path | None, device: str | None = None
                     "next_checkpoint": next_ck, "lander_substeps": lander.substeps,
                     "absorbing_on": int(solver._absorbing_on), "recorder": scal}
             ckpt.save_checkpoint(ck_file, meta, arrays)
-            ck_wall[0] += time.perf_counter() - t0
+            ck_wall[1] = time.perf_counter() - t0
+            ck_wall[0] += ck_wall[1]
 
         if restart is None:
             write_frame(0.0)
@@ -457,6 +470,7 @@ def run_coupled_case(case, out_dir: str | Path | None, device: str | None = None
             return dt_culprit(state, model, lstate, n_legs)
 
         t_loop = time.perf_counter()
+        t_last_ck = t_loop  # wall clock of the stepping's start or the last checkpoint
         collider.wall_s = 0.0
         try:
             while t < T * (1.0 - 1e-9):
@@ -487,10 +501,17 @@ def run_coupled_case(case, out_dir: str | Path | None, device: str | None = None
                     write_frame(t)
                     while next_frame <= t + 1e-12:
                         next_frame += dt_frame
-                if ck_file is not None and t >= next_ck - 1e-12 and t < T * (1.0 - 1e-9):
-                    while next_ck <= t + 1e-12:
-                        next_ck += ck_dt
-                    save(t)
+                if ck_file is not None and t < T * (1.0 - 1e-9):
+                    if ck_dt is not None:  # by simulated time
+                        due = t >= next_ck - 1e-12
+                        while next_ck <= t + 1e-12:
+                            next_ck += ck_dt
+                    else:  # by wall time
+                        due = (time.perf_counter() - t_last_ck
+                               >= max(ck_wall_dt, ckpt.WALL_COST_FACTOR * ck_wall[1]))
+                    if due:
+                        save(t)
+                        t_last_ck = time.perf_counter()
                 if on_step is not None:
                     on_step(step, t, state, lstate)
                 if max_steps is not None and step >= max_steps:

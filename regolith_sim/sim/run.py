@@ -13,7 +13,8 @@ from regolith_sim.config.errors import ConfigError
 def run_case_file(path: str | Path, out_dir: str | Path, device: str | None = None, resolution: str | None = None,
                   resume: bool = False, progress: bool = True, frame_rate: float | None = None,
                   checkpoint_interval: float | None = None, keep_checkpoint: bool = False,
-                  duration: float | None = None, settle: bool = True) -> dict[str, Any]:
+                  duration: float | None = None, settle: bool = True,
+                  checkpoint_wall_interval: float | None = None) -> dict[str, Any]:
     """Run the case in ``path`` into ``out_dir``; return the summary dict.
 
     Before anything is built, the output folder is checked (:func:`regolith_sim.sim.guards.preflight`:
@@ -21,8 +22,10 @@ def run_case_file(path: str | Path, out_dir: str | Path, device: str | None = No
     (:func:`regolith_sim.sim.rigid.run_rigid_case`; ``resume`` and the checkpoint options
     are ignored: a rigid-ground run takes seconds and restarts from t = 0); MPM terrains
     go to :func:`regolith_sim.sim.coupled.run_coupled_case`, which checkpoints every
-    ``checkpoint_interval`` s of simulated time (0: never) and continues from the last
-    checkpoint with ``resume``; ``keep_checkpoint`` keeps it after a finished run.
+    ``checkpoint_interval`` s of simulated time (0: never) or, where neither this nor the
+    case sets one, every ``checkpoint_wall_interval`` s of wall time (default 120 s), and
+    continues from the last checkpoint with ``resume``; ``keep_checkpoint`` keeps it after
+    a finished run.
     ``duration`` (s) replaces the case's simulated time (e.g. only the first impact of a
     large MPM case); ``settle=False`` skips the settling stage of the soil block (the
     analytic initial stress is used as it is; MPM cases only)."""
@@ -44,6 +47,10 @@ def run_case_file(path: str | Path, out_dir: str | Path, device: str | None = No
     if checkpoint_interval is not None and not (checkpoint_interval >= 0.0):
         raise ConfigError(f"{checkpoint_interval} is out of range (allowed: >= 0 s of simulated time; 0: none)",
                           field="checkpoint_interval")
+    if checkpoint_wall_interval is not None and not (math.isfinite(checkpoint_wall_interval)
+                                                     and checkpoint_wall_interval > 0.0):
+        raise ConfigError(f"{checkpoint_wall_interval} is out of range (allowed: > 0 s of wall time)",
+                          field="checkpoint_wall_interval")
     preflight(case, out_dir, resolution=resolution, frame_rate=frame_rate,
               checkpoint_interval=None if rigid else checkpoint_interval)
     if rigid:
@@ -54,7 +61,8 @@ def run_case_file(path: str | Path, out_dir: str | Path, device: str | None = No
 
     kwargs: dict[str, Any] = {"device": device, "resolution": resolution, "progress": progress,
                               "frame_rate": frame_rate, "checkpoint_interval": checkpoint_interval,
-                              "keep_checkpoint": keep_checkpoint, "settle": settle}
+                              "keep_checkpoint": keep_checkpoint, "settle": settle,
+                              "checkpoint_wall_interval": checkpoint_wall_interval}
     if resume:
         kwargs["resume"] = True
     return run_coupled_case(case, out_dir, **kwargs)
