@@ -304,6 +304,18 @@ def _lander_frame(lm, lstate, R_st: np.ndarray, meshes, collider=None):
 
 
 # ----------------------------------------------------------------------------- running
+def _interval(value: float | None, output: Any, field: str, *, zero_ok: bool, allowed: str) -> float | None:
+    """A checkpoint interval of the run: ``value`` (the caller's), else the case's
+    ``output.<field>``; None where neither sets it. Out of range: a ConfigError naming ``field``."""
+    v = getattr(output, field, None) if value is None else value
+    if v is None:
+        return None
+    v = float(v)
+    if not (math.isfinite(v) and (v >= 0.0 if zero_ok else v > 0.0)):
+        raise ConfigError(f"{v} is out of range (allowed: {allowed})", field=field)
+    return v
+
+
 def run_coupled_case(case, out_dir: str | Path | None, device: str | None = None, resolution: str | None = None,
                      progress: bool = True, max_steps: int | None = None, duration: float | None = None,
                      frame_rate: float | None = None, write_plots: bool = True, settle: bool = True,
@@ -352,21 +364,12 @@ def run_coupled_case(case, out_dir: str | Path | None, device: str | None = None
     if not (fps >= 0.0 and math.isfinite(fps)):
         raise ConfigError(f"{fps} is out of range (allowed: >= 0 frames per simulated second)",
                           field="frame_rate")
-    ck_dt = checkpoint_interval
-    if ck_dt is None:
-        ck_dt = getattr(case.output, "checkpoint_interval", None)
-    if ck_dt is not None:
-        ck_dt = float(ck_dt)
-        if not (ck_dt >= 0.0 and math.isfinite(ck_dt)):
-            raise ConfigError(f"{ck_dt} is out of range (allowed: >= 0 s of simulated time; 0: no checkpoints)",
-                              field="checkpoint_interval")
-    ck_wall_dt = checkpoint_wall_interval
+    ck_dt = _interval(checkpoint_interval, case.output, "checkpoint_interval", zero_ok=True,
+                      allowed=">= 0 s of simulated time; 0: no checkpoints")
+    ck_wall_dt = _interval(checkpoint_wall_interval, case.output, "checkpoint_wall_interval", zero_ok=False,
+                           allowed="> 0 s of wall time")
     if ck_wall_dt is None:
-        ck_wall_dt = getattr(case.output, "checkpoint_wall_interval", None)
-    ck_wall_dt = float(ckpt.DEFAULT_WALL_INTERVAL if ck_wall_dt is None else ck_wall_dt)
-    if not (ck_wall_dt > 0.0 and math.isfinite(ck_wall_dt)):
-        raise ConfigError(f"{ck_wall_dt} is out of range (allowed: > 0 s of wall time)",
-                          field="checkpoint_wall_interval")
+        ck_wall_dt = ckpt.DEFAULT_WALL_INTERVAL
     ck_file = ckpt.checkpoint_path(out) if (out is not None and ck_dt != 0.0) else None
     res_name = resolution or case.terrain.resolution
     key = ckpt.run_key(case.resolved(), resolution=res_name, frame_rate=fps, duration=T,
