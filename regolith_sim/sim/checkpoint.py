@@ -45,9 +45,9 @@ import numpy as np
 from regolith_sim.config.errors import ConfigError
 from regolith_sim.io.atomic import atomic_open, json_default
 
-__all__ = ["FORMAT", "CHECKPOINT_FILE", "DEFAULT_WALL_INTERVAL", "WALL_COST_FACTOR", "Checkpoint", "run_key", "save_checkpoint",
-           "load_checkpoint", "checkpoint_path", "soil_arrays", "restore_soil", "lander_arrays", "restore_lander",
-           "recorder_state", "restore_recorder", "checkpoint_bytes"]
+__all__ = ["FORMAT", "CHECKPOINT_FILE", "DEFAULT_WALL_INTERVAL", "WALL_COST_FACTOR", "Checkpoint", "run_key",
+           "save_checkpoint", "load_checkpoint", "checkpoint_path", "soil_arrays", "restore_soil", "lander_arrays",
+           "restore_lander", "recorder_state", "restore_recorder", "checkpoint_bytes"]
 
 FORMAT = 1
 CHECKPOINT_FILE = "checkpoint.npz"

@@ -39,7 +39,8 @@ from regolith_sim.config.matrix import load_matrix, render_case
 from regolith_sim.io.atomic import atomic_write_json, atomic_write_text
 
 __all__ = ["run_matrix", "assign_devices", "resolve_devices", "find_cases", "case_hash",
-           "summary_row", "write_summary_csv", "soil_block_key", "execution_order", "read_summary_csv", "write_case_files",
+           "summary_row", "write_summary_csv", "read_summary_csv", "write_case_files",
+           "soil_block_key", "execution_order",
            "SUMMARY_COLUMNS", "DEFAULT_RUNNER", "expand_matrix_file", "retryable", "DESIGN_CSV"]
 
 DEFAULT_RUNNER = "regolith_sim.sim.run:run_case_file"
