@@ -50,3 +50,27 @@ def test_soft_soil_touchdown_does_not_launch_the_lander():
     assert max(up) < 0.1 * case.touchdown.vertical_speed  # measured 0.165 m/s after a 2 m/s impact
     assert s["energy"]["closure_error_rel"] < 3e-4  # measured 3.7e-5
     assert s["energy"]["external_work_J"] < 0.0  # the soil takes energy out of the lander
+
+
+def test_cases_on_one_block_share_its_settling():
+    """Cases 2 and 10 (soil 1, 5°, 2 and 1 m/s) start from the same settled block: the
+    second copies the block the first settled (same particles to the bit), under the key
+    the matrix runner groups its cases by; case 3 (15°) has its own."""
+    import numpy as np
+
+    from regolith_sim.sim import coupled
+
+    a, b, c = (load_case(ROOT / "cases" / "paper" / f"case_{i:02d}.toml") for i in (2, 10, 3))
+    key = coupled.settled_block_key(a, "coarse")
+    assert key == coupled.settled_block_key(b, "coarse") != coupled.settled_block_key(c, "coarse")
+    coupled._SETTLED.clear()
+    ba = coupled.build_coupled(a, device="cpu", resolution="coarse")
+    assert list(coupled._SETTLED) == [(key, "cpu")]
+    bb = coupled.build_coupled(b, device="cpu", resolution="coarse")
+    assert len(coupled._SETTLED) == 1 and bb["settle"] is ba["settle"]
+    assert ba["settle"] is not None                                             # a settling ran once
+    for f in ("x", "v", "stress"):
+        assert np.array_equal(getattr(ba["state"], f).numpy(), getattr(bb["state"], f).numpy()), f
+    raw = coupled.build_coupled(a, device="cpu", resolution="coarse", settle=False)["state"].x.numpy()
+    assert not np.array_equal(raw, ba["state"].x.numpy())                     # the block did settle
+    coupled._SETTLED.clear()

@@ -231,7 +231,6 @@ class MPMModel:
         self.material_model = wp.array(
             [MODEL_MOHR_COULOMB if m.model == "mohr_coulomb" else MODEL_ELASTIC for m in materials],
             dtype=wp.int32, device=d)
-        """m/s per material at the initial density (host)."""
 
         bnd = dict(DEFAULT_BOUNDARIES)
         if boundaries is not None:

@@ -37,7 +37,7 @@ import warp as wp
 from regolith_sim.config.errors import ConfigError
 
 
-__all__ = ["run_coupled_case", "CoupledLander", "TERRAIN_DIR", "terrain_path", "build_coupled"]
+__all__ = ["run_coupled_case", "CoupledLander", "TERRAIN_DIR", "terrain_path", "build_coupled", "settled_block_key"]
 
 TERRAIN_DIR = Path(__file__).resolve().parents[2] / "terrains"
 
@@ -167,6 +167,30 @@ class CoupledLander:
 
 
 # ----------------------------------------------------------------------------- building
+def _terrain_and_soil(case):
+    """The case's terrain (its slope applied) and soil, validated."""
+    from regolith_sim.config.soil import load_soil
+    from regolith_sim.config.terrain import load_terrain
+
+    tc = case.terrain
+    terrain = load_terrain(terrain_path(tc.terrain, case.source)).with_overrides(slope_deg=float(tc.slope_deg))
+    return terrain, load_soil(tc.soil, source=case.source, prefix="terrain.soil")
+
+
+def _block_key(case, terrain, soil, resolution: str) -> str:
+    return json.dumps([str(terrain_path(case.terrain.terrain, case.source).resolve()), terrain.resolved(),
+                       soil.resolved(), resolution, float(case.gravity)], sort_keys=True, default=str)
+
+
+def settled_block_key(case, resolution: str | None = None) -> str:
+    """What makes two MPM cases start from the same settled soil block (the terrain file,
+    the terrain with the case's slope, the soil, the resolution, gravity): the key of the
+    block cache (:data:`SETTLED_CACHE_SIZE` blocks per device), which the matrix runner
+    also uses to run such cases one after the other."""
+    terrain, soil = _terrain_and_soil(case)
+    return _block_key(case, terrain, soil, resolution or case.terrain.resolution)
+
+
 def build_coupled(case, device: str = "cpu", resolution: str | None = None, progress: bool = False,
                   settle: bool = True, lander_device: str = "cpu") -> dict[str, Any]:
     """Soil block, solver, lander and colliders of an MPM case, ready to step.
@@ -180,8 +204,6 @@ def build_coupled(case, device: str = "cpu", resolution: str | None = None, prog
     ``integrator``, ``lander_state``, ``lander`` (:class:`CoupledLander`), ``collider``,
     ``settle`` (settling result or None), ``resolution``.
     """
-    from regolith_sim.config.soil import load_soil
-    from regolith_sim.config.terrain import load_terrain
     from regolith_sim.contact.footpad_grid import FootpadGridContact, pad_geom
     from regolith_sim.lander.dynamics import LanderIntegrator
     from regolith_sim.mpm import MPMSolver, SolverConfig
@@ -190,9 +212,7 @@ def build_coupled(case, device: str = "cpu", resolution: str | None = None, prog
     from .rigid import lander_model_for_case, placement_for_case
 
     tc = case.terrain
-    terrain = load_terrain(terrain_path(tc.terrain, case.source))
-    terrain = terrain.with_overrides(slope_deg=float(tc.slope_deg))
-    soil = load_soil(tc.soil, source=case.source, prefix="terrain.soil")
+    terrain, soil = _terrain_and_soil(case)
     res = resolution or tc.resolution
     if res not in terrain.resolutions:
         raise ConfigError(f"unknown resolution {res!r} (allowed: {', '.join(terrain.resolutions)})",
@@ -201,9 +221,7 @@ def build_coupled(case, device: str = "cpu", resolution: str | None = None, prog
     solver = MPMSolver(model, SolverConfig())
     st = None
     if settle:
-        key = (str(terrain_path(tc.terrain, case.source).resolve()), json.dumps(terrain.resolved(), sort_keys=True,
-               default=str), json.dumps(soil.resolved(), sort_keys=True, default=str), res, str(device),
-               float(case.gravity))
+        key = (_block_key(case, terrain, soil, res), str(device))
         hit = _SETTLED.get(key)
         if hit is not None and hit[0].n == state.n:
             state.copy_from(hit[0])

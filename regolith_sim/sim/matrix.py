@@ -174,27 +174,21 @@ def _resolved_case(path: Path) -> Any:
 
 
 def soil_block_key(case_path: str | Path, resolution: str | None = None) -> str | None:
-    """What identifies the settled soil block of an MPM case (terrain file, soil, slope,
-    resolution, gravity); None for a rigid-ground case or one that does not load.
+    """The settled-block key of an MPM case (:func:`regolith_sim.sim.coupled.settled_block_key`);
+    None for a rigid-ground case or one that does not load. Cases with the same key start
+    from the same settled block, which the coupled runner keeps in memory for the next
+    case: the matrix runs them one after the other (:func:`execution_order`)."""
+    from regolith_sim.config.case import MPMTerrainConfig, load_case
 
-    Cases with the same key start from the same settled block, which the coupled runner
-    keeps in memory for the next case (:data:`regolith_sim.sim.coupled.SETTLED_CACHE_SIZE`
-    blocks): the matrix runs such cases one after the other (:func:`execution_order`).
-    """
-    path = Path(case_path)
     try:
-        r = _resolved_case(path)
+        case = load_case(case_path)
+        if not isinstance(case.terrain, MPMTerrainConfig):
+            return None
+        from .coupled import settled_block_key
+
+        return settled_block_key(case, resolution)
     except ConfigError:
         return None
-    t = r.get("terrain") or {}
-    if t.get("kind") != "mpm":
-        return None
-    terrain = str(t.get("terrain"))
-    if "/" in terrain or terrain.endswith(".toml"):
-        terrain = (path.parent / terrain).resolve().as_posix()
-    return json.dumps({"terrain": terrain, "soil": _jsonable(t.get("soil")), "slope_deg": t.get("slope_deg"),
-                       "resolution": resolution or t.get("resolution"), "gravity": r.get("gravity")},
-                      sort_keys=True)
 
 
 def execution_order(keys: Sequence[str | None]) -> list[int]:
