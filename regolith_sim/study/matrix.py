@@ -486,6 +486,9 @@ def _run_matrix(cases_dir, out_dir, resolution, workers, device, backend, addres
         resolve_devices(device)  # an unknown or missing device stops the matrix before anything is made
     out = Path(out_dir)
     src = Path(cases_dir)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"{out} is a file (allowed: a folder)", field="out")
+    check_output_dir(out, 0, create=False)  # writable (or can be made), before anything is made
     if src.is_file():
         check_output_dir(out, 0)
         src = expand_matrix_file(src, out)

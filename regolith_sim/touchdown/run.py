@@ -76,10 +76,8 @@ def prepare_case(path: str | Path, resolution: str | None = None, frame_rate: fl
         if not (isinstance(frame_rate, (int, float)) and math.isfinite(frame_rate) and 0.0 <= frame_rate <= 1e5):
             raise ConfigError(f"{frame_rate} is out of range (allowed: 0 <= frame rate <= 1e5 frames per simulated "
                               f"second; 0: none)", field="frame_rate", source=src)
-        if rigid:
-            raise ConfigError("--frame-rate applies to MPM cases only (allowed: leave it out for a rigid terrain)",
-                              field="frame_rate", source=src)
-        case = case.model_copy(update={"output": case.output.model_copy(update={"frame_rate": float(frame_rate)})})
+        if not rigid:  # rigid ground writes no frames (a matrix passes its --frame-rate to every case)
+            case = case.model_copy(update={"output": case.output.model_copy(update={"frame_rate": float(frame_rate)})})
     return case
 
 

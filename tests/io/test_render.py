@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import colorsys
 import json
+import logging
 import subprocess
 import sys
 from pathlib import Path
@@ -147,7 +148,7 @@ def test_cli_render_writes_the_pictures_and_a_movie(run_dir, offscreen, tmp_path
 
 
 @pytest.mark.slow
-def test_contact_sheet_labels_each_case(tmp_path, offscreen, capsys):
+def test_contact_sheet_labels_each_case(tmp_path, offscreen, caplog):
     root = tmp_path / "matrix"
     _write_run(root / "case_01", case="case_01")
     _write_run(root / "case_02", times=(0.0, 0.2), case="case_02",
@@ -162,9 +163,9 @@ def test_contact_sheet_labels_each_case(tmp_path, offscreen, capsys):
     img = imread(png)
     assert img.shape[1] > 600 and img[:, :, :3].std() > 0.1
     assert render.contact_sheet(tmp_path / "matrix" / "case_03") is None  # nothing to show
-    capsys.readouterr()
-    assert render.report_contact_sheet(tmp_path / "matrix" / "case_03") is None
-    assert capsys.readouterr().err == "warning: contact sheet not made: no case has soil frames\n"
+    with caplog.at_level(logging.WARNING, logger="regolith_sim"):
+        assert render.report_contact_sheet(tmp_path / "matrix" / "case_03") is None
+    assert [r.getMessage() for r in caplog.records] == ["contact sheet not made: no case has soil frames"]
 
 
 @pytest.mark.parametrize("args, message", [

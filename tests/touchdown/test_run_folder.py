@@ -111,7 +111,7 @@ def test_resolved_config_repeats_an_mpm_run_bit_for_bit(tmp_path):
     # from another folder, with no option: the overrides are in the resolved case
     env = dict(os.environ)
     r = subprocess.run([sys.executable, "-m", "regolith_sim.cli", "run", str(a / "config.resolved.toml"), "--out",
-                        str(b), "--no-progress", "-q"], cwd=tmp_path / "..", env=env, capture_output=True, text=True)
+                        str(b), "--no-progress", "-q"], cwd=ROOT, env=env, capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     assert (b / "timeseries.csv").read_bytes() == (a / "timeseries.csv").read_bytes()
     for f in sorted((a / "vtk").iterdir()):
