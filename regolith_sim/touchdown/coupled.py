@@ -54,6 +54,7 @@ from regolith_sim.lander.dynamics import MAX_LEGS, LanderIntegrator
 from regolith_sim.lander.footpad_mesh import footpad_mesh
 
 from . import checkpoint as ckpt
+from . import interrupts
 from .coupled_lander import CoupledLander
 from .guards import DtGuard, check_lander
 from .lander_rows import LanderRows
@@ -169,10 +170,13 @@ def run_coupled_case(case, out_dir: str | Path | None, device: str | None = None
     cost to the run have passed since the stepping began or the last checkpoint. They
     are written in the background (``background_checkpoints``). Where a checkpoint falls
     does not change the results.
-    ``resume``: continue from that checkpoint (a missing one starts at t = 0; one of
-    another configuration is a ConfigError); the VTK series drop the frames after it. A
+    ``resume``: continue from that checkpoint (a missing one, or one of another
+    configuration, is a ConfigError); the VTK series drop the frames after it. A
     finished run deletes its checkpoint unless ``keep_checkpoint``; a run stopped by a
     :class:`SimulationError` or an interruption keeps the last good one.
+    SIGINT/SIGTERM (:mod:`regolith_sim.touchdown.interrupts`, from the first step on):
+    the loop ends the current step, the rows and a summary with ``"status":
+    "interrupted"`` are written with a final checkpoint, then ``RunInterrupted`` is raised.
 
     Guards (:mod:`regolith_sim.touchdown.guards`): the soil and lander state are checked for
     NaN/Inf every :data:`CHECK_EVERY` steps, the CFL step every :data:`CFL_EVERY` steps
@@ -222,6 +226,8 @@ def run_coupled_case(case, out_dir: str | Path | None, device: str | None = None
     restart = None
     if out is not None and resume and ckpt.checkpoint_path(out).is_file():
         restart = ckpt.load_checkpoint(ckpt.checkpoint_path(out), key=key)
+    elif out is not None and resume:
+        raise ConfigError(f"cannot resume: no checkpoint in {out} (allowed: run without resume)", field="resume")
     elif out is not None:
         ckpt.checkpoint_path(out).unlink(missing_ok=True)  # a stale checkpoint of an earlier run
 
@@ -255,6 +261,7 @@ def run_coupled_case(case, out_dir: str | Path | None, device: str | None = None
         window = batch * max(dt_row, dt_max) + dt_max
         rec = Recorder(lm, pl, record=ForceRecord(b["integrator"], lstate, case.output.sample_rate, window,
                                                   lm.n_legs, R=R_st))
+        rec.writer.rate = case.output.timeseries_rate  # the file's rows at k / rate (io/timeseries.py)
         use_graph = (wp.get_device(dev).is_cuda and domain.split) if graph is None else bool(graph)
         if use_graph and not (domain.split and lander.path == "device"):
             raise ConfigError("a captured step needs the particle contact and the lander on the soil's device "
@@ -347,6 +354,8 @@ def run_coupled_case(case, out_dir: str | Path | None, device: str | None = None
 
         t_loop = time.perf_counter()
         t_last_ck = t_loop  # wall clock of the stepping's start or the last checkpoint
+        stopped = False
+        interrupts.begin_steps()  # SIGINT/SIGTERM from here on: stop at the end of the step
         try:
             while t < T * (1.0 - 1e-9):
                 if step % SORT_EVERY == 0:
@@ -406,6 +415,12 @@ def run_coupled_case(case, out_dir: str | Path | None, device: str | None = None
                     on_step(step, t, domain.blocks[0].state, lstate)
                 if max_steps is not None and step >= max_steps:
                     break
+                if interrupts.stop_requested() and t < T * (1.0 - 1e-9):
+                    stopped = True
+                    if ck_file is not None:
+                        with phase("checkpoints"):
+                            save(t)  # the final checkpoint: a resumed run continues from this step
+                    break
             t0 = time.perf_counter()
             with phase("outputs"):
                 rows.flush()
@@ -440,11 +455,15 @@ def run_coupled_case(case, out_dir: str | Path | None, device: str | None = None
             lander_substeps=lander.substeps,
             wall_time_parts_s={"setup": t_setup, "settle": t_settle, "stepping": t_stepping,
                                "contacts": sum(blk.collider.wall_s for blk in domain.blocks),
-                               "checkpoints": ck_wall[0], "outputs": t_out[0]}, **rec.summary_extra())
+                               "checkpoints": ck_wall[0], "outputs": t_out[0]},
+            status="interrupted" if stopped else "complete", **rec.summary_extra())
         if info is not None:
             info.update(graphs=stepper.captures, replays=stepper.replays, plain_steps=stepper.plain)
         if out is not None:
             write_outputs(case, out, rec.writer, summary, record=rec.record)
+        if stopped:
+            raise interrupts.RunInterrupted(interrupts.stop_signal(), time_s=t, checkpoint=ck_file, out_dir=out)
+        if out is not None:
             if write_plots:
                 plot_run(out, out)
             if ck_file is not None and not keep_checkpoint:

@@ -12,8 +12,8 @@ from typing import Any
 import numpy as np
 
 from regolith_sim.config.case import CaseConfig
-from regolith_sim.config.matrix import dumps_toml
 from regolith_sim.config.errors import ConfigError
+from regolith_sim.config.resolved import resolved_case_files
 from regolith_sim.io.atomic import atomic_write_text
 from regolith_sim.io.filters import cfc_label
 from regolith_sim.io.force_record import CFC_PEAK, FORCE_RECORD_FILE, record_peaks, write_force_record
@@ -387,13 +387,15 @@ class Recorder:
 
 def write_outputs(case: CaseConfig, out_dir: str | Path, writer: TimeseriesWriter, summary: dict[str, Any],
                   record: ForceRecord | None = None) -> Path:
-    """``timeseries.csv``, ``summary.json``, ``config.resolved.toml`` and, with a
-    ``record``, ``forces.npz`` into ``out_dir``."""
+    """``timeseries.csv``, ``summary.json``, ``config.resolved.toml`` (with the lander and
+    terrain files it names: :func:`regolith_sim.config.resolved.resolved_case_files`) and,
+    with a ``record``, ``forces.npz`` into ``out_dir``."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     writer.write(out / "timeseries.csv")
     if record is not None:
         write_force_record(out / FORCE_RECORD_FILE, record.record(), record.sample_rate)
-    atomic_write_text(out / "config.resolved.toml", dumps_toml(case.resolved(), header="resolved configuration"))
+    for name, text in resolved_case_files(case).items():  # config.resolved.toml repeats the run
+        atomic_write_text(out / name, text)
     write_summary(out / "summary.json", summary)
     return out
