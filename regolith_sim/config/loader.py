@@ -2,7 +2,7 @@
 
 ``load_file(path)`` reads the TOML, looks at ``kind`` and hands the file to the loader
 of that kind (``load_soil``, ``load_terrain``, ``load_lander``, ``load_case``,
-``load_matrix``, ``load_drop_test``). A missing or unknown kind is a one-line :class:`ConfigError` listing
+``load_matrix``, ``load_drop_test``, ``load_impact``). A missing or unknown kind is a one-line :class:`ConfigError` listing
 the allowed kinds.
 """
 
@@ -15,6 +15,7 @@ from .base import read_toml
 from .case import load_case
 from .drop_test import load_drop_test
 from .errors import ConfigError
+from .impact import load_impact
 from .lander import load_lander
 from .matrix import load_matrix
 from .soil import load_soil
@@ -28,6 +29,7 @@ LOADERS: dict[str, Callable[..., Any]] = {
     "case": load_case,
     "matrix": load_matrix,
     "drop_test": load_drop_test,
+    "impact": load_impact,
 }
 
 KINDS: tuple[str, ...] = tuple(LOADERS)

@@ -13,6 +13,7 @@ from regolith_sim.config.loader import file_kind
 
 from .coupled import run_coupled_case
 from .drop_test import run_drop_test
+from .impact import run_impact
 from .preflight import preflight
 from .rigid import run_rigid_case
 
@@ -39,8 +40,23 @@ def run_case_file(path: str | Path, out_dir: str | Path, device: str | None = No
     large MPM case); ``settle=False`` skips the settling stage of the soil block (the
     analytic initial stress is used as it is; MPM cases only). A drop-test file
     (``kind = "drop_test"``) runs :func:`regolith_sim.touchdown.drop_test.run_drop_test`
-    (the MPM-only options are refused)."""
-    if file_kind(read_toml(path), source=str(path)) == "drop_test":
+    (the MPM-only options are refused); an impact file (``kind = "impact"``) runs
+    :func:`regolith_sim.touchdown.impact.run_impact` (``resolution``, ``device``,
+    ``duration``, ``settle`` and ``progress`` apply)."""
+    kind = file_kind(read_toml(path), source=str(path))
+    if kind == "impact":
+        for name, given in (("resume", resume), ("frame_rate", frame_rate is not None),
+                            ("checkpoint_interval", checkpoint_interval is not None),
+                            ("checkpoint_wall_interval", checkpoint_wall_interval is not None)):
+            if given:
+                raise ConfigError(f"--{name.replace('_', '-')} does not apply to an impact run (allowed: leave it out)",
+                                  field=name, source=str(path))
+        if duration is not None and not (math.isfinite(duration) and 0.0 < duration <= 600.0):
+            raise ConfigError(f"{duration} is out of range (allowed: 0 < duration <= 600 s)", field="duration",
+                              source=str(path))
+        return run_impact(path, out_dir, resolution=resolution, device=device, duration=duration,
+                          settle=None if settle else False, progress=progress)
+    if kind == "drop_test":
         for name, given in (("resolution", resolution is not None), ("resume", resume),
                             ("duration", duration is not None), ("settle", not settle),
                             ("frame_rate", frame_rate is not None), ("checkpoint_interval", checkpoint_interval is not None),
