@@ -112,18 +112,20 @@ def cmd_report(a) -> int:
               f"{iv._f(both.get('density_exponent'), '{:.3f}')} | {iv._f(both.get('drop_exponent'), '{:.3f}')} |")
         report[f"exponents_Dh{nn:g}"] = {"steel_drop": cells[0], "wood_drop": cells[1], **both}
     # force-law fit of the steel spheres
-    print("\n## Force law m v²/d₁ + k z (steel spheres)\n")
-    print("| point | D/h | d₁ (mm) | k (N/m) | rel. rms |\n|---|---|---|---|---|")
+    print("\n## Force laws: m v²/d₁ + k z (Katsuragi & Durian) and Z v + k z (a dashpot)\n")
+    print("| point | variant | D/h | d₁ (mm) | k (N/m) | rms | Z (N s/m) | k (N/m) | rms | m v₀/Z (mm) |\n"
+          "|---|---|---|---|---|---|---|---|---|---|")
     for r in srows:
-        if abs(r.density_kg_m3 - 7800.0) > 1.0 or r.variant:
-            continue
         ts = iv.read_series(r.run_dir)
         m = r.density_kg_m3 * math.pi * 0.0254**3 / 6.0
         fit = iv.fit_force_law(ts, m, 9.81)
-        if fit:
-            print(f"| {r.point} | {r.cells_per_diameter:.3g} | {1e3 * fit['d1_m']:.3g} | {fit['k_N_m']:.4g} | "
-                  f"{fit['rel_rms']:.2f} |")
-            report[f"force_law_{r.point}_Dh{r.cells_per_diameter:.3g}"] = fit
+        lin = iv.fit_linear_drag(ts)
+        if fit and lin:
+            print(f"| {r.point} | {r.variant or 'chosen'} | {r.cells_per_diameter:.3g} | {1e3 * fit['d1_m']:.3g} | "
+                  f"{fit['k_N_m']:.4g} | {fit['rel_rms']:.2f} | {lin['Z_N_s_m']:.3g} | {lin['k_N_m']:.4g} | "
+                  f"{lin['rel_rms']:.2f} | {1e3 * m * r.impact_speed_mps / lin['Z_N_s_m']:.3g} |")
+            report[f"force_law_{r.point}_{r.variant or 'chosen'}_Dh{r.cells_per_diameter:.3g}"] = {"kd": fit,
+                                                                                                 "linear": lin}
     brows = iv.bearing_rows(discs)
     brows.sort(key=lambda r: (r["variant"], r["point"], r["cells_per_diameter"]))
     if brows:

@@ -38,7 +38,7 @@ from regolith_sim.io.timeseries import read_timeseries_csv
 from regolith_sim.touchdown.impact import run_impact
 
 __all__ = ["DATA_FILE", "SPHERE_BLOCKS", "BEARING_PUSH_DEPTH", "load_experiments", "interface_friction",
-           "uehara_depth", "point_case", "point_label", "run_point", "fit_exponents", "fit_force_law",
+           "uehara_depth", "point_case", "point_label", "run_point", "fit_exponents", "fit_force_law", "fit_linear_drag",
            "SphereRow", "sphere_rows", "bearing_rows", "sphere_table", "bearing_table"]
 
 DATA_FILE = Path(str(files("regolith_sim.data") / "impact" / "experiments.toml"))
@@ -196,6 +196,21 @@ def fit_force_law(ts: Mapping[str, np.ndarray], mass: float, gravity: float) -> 
     res = F[sel] - A @ coef
     rms = float(np.sqrt(np.mean(res**2)) / max(np.sqrt(np.mean(F[sel] ** 2)), 1e-30))
     return {"d1_m": float(mass / coef[0]) if coef[0] > 0 else math.inf, "k_N_m": float(coef[1]), "rel_rms": rms}
+
+
+def fit_linear_drag(ts: Mapping[str, np.ndarray]) -> dict[str, float] | None:
+    """Fit the soil force of a drop to ``F = Z v + k z`` (a dashpot ``Z`` plus a
+    depth-proportional term; from contact to the stop) by linear least squares: ``Z_N_s_m``,
+    ``k_N_m`` and the relative rms residual (compare with :func:`fit_force_law`'s)."""
+    z, v, F = ts["penetration_m"], ts["velocity_mps"], ts["soil_force_N"]
+    sel = (z > 0.0) & (v > 0.0)
+    if sel.sum() < 5:
+        return None
+    A = np.stack([v[sel], z[sel]], axis=1)
+    coef, *_ = np.linalg.lstsq(A, F[sel], rcond=None)
+    res = F[sel] - A @ coef
+    rms = float(np.sqrt(np.mean(res**2)) / max(np.sqrt(np.mean(F[sel] ** 2)), 1e-30))
+    return {"Z_N_s_m": float(coef[0]), "k_N_m": float(coef[1]), "rel_rms": rms}
 
 
 @dataclass

@@ -233,3 +233,24 @@ def test_bad_inputs_give_one_line_errors(change, word):
     assert "\n" not in msg and msg.startswith("t.toml: ") and word in msg
     # the problem and what is allowed (pydantic's "Input should be ..." lists the allowed values)
     assert any(w in msg for w in ("allowed", "should be", "give", "needs", "unknown key"))
+
+
+SHAPES = [
+    {"shape": "sphere", "diameter": 0.2, "density": 2000.0, "speed": 1.0},
+    {"shape": "cylinder", "diameter": 0.2, "length": 0.3, "mass": 5.0, "speed": 1.0},
+    {"shape": "cone", "diameter": 0.2, "height": 0.2, "mass": 5.0, "drop_height": 0.1},
+    {"shape": "disc", "diameter": 0.2, "thickness": 0.05, "mass": 5.0, "speed": 1.0},
+    {"shape": "footpad", "sphere_radius": 0.36, "diameter": 0.2, "thickness": 0.01, "mass": 5.6, "speed": 1.0},
+]
+
+
+@pytest.mark.parametrize("imp", SHAPES, ids=[s["shape"] for s in SHAPES])
+def test_every_shape_is_placed_with_its_lowest_point_at_the_gap(imp):
+    """Each shape's lowest point starts ``gap`` above the surface and falls freely there."""
+    s = build_impact(_case(impactor=dict(imp, gap=0.03)))
+    rec = step_impact(s, duration=0.005)
+    assert rec.t0_penetration == pytest.approx(-0.03, abs=1e-6)
+    assert np.all(rec.force == 0.0)
+    t = rec.t
+    assert rec.penetration == pytest.approx(-0.03 + s.release_speed * t + 0.5 * G * t**2, abs=2e-6)
+    assert s.shape.kind == {"disc": "flat_disc", "footpad": "sphere_segment"}.get(imp["shape"], imp["shape"])
