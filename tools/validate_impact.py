@@ -45,6 +45,8 @@ def cmd_run(a) -> int:
         kw["soil_overrides"] = _set(a.set)
     if a.soil:
         kw["soil"] = a.soil
+    if a.bulk_viscosity:
+        kw["integrator"] = {"bulk_viscosity": list(a.bulk_viscosity)}
     for pid in a.points:
         for n in a.n:
             r = iv.run_point(pid, n, a.out, variant=a.variant, progress=a.progress, device=a.device, **kw)
@@ -199,6 +201,7 @@ def main(argv=None) -> int:
     r.add_argument("--variant", default="")
     r.add_argument("--set", nargs="*", help="soil overrides, e.g. friction_angle=22 youngs_modulus=3000 (file units)")
     r.add_argument("--soil", default=None, help="a soil preset replacing the material (bearing bracket)")
+    r.add_argument("--bulk-viscosity", type=float, nargs=2, default=None, help="linear and quadratic coefficients")
     r.add_argument("--device", default=None)
     r.add_argument("--progress", action="store_true")
     p = sub.add_parser("report")

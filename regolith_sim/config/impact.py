@@ -46,6 +46,7 @@ force on it, its penetration and its velocity are the outputs (the run is
 
     [integrator]
     cfl = 0.3                    # CFL factor of the MPM time step (-)
+    bulk_viscosity = [0.42, 1.6] # linear and quadratic bulk viscosity of the soil (-; the solver's defaults)
 
     [stop]                       # free motion only
     at_rest = true               # end the run once the body has stopped (below)
@@ -66,7 +67,7 @@ import math
 from pathlib import Path
 from typing import Any, Literal, Union
 
-from pydantic import Field, model_validator
+from pydantic import Field, field_validator, model_validator
 
 from .base import StrictModel, read_toml
 from .errors import ConfigError
@@ -196,18 +197,28 @@ class ImpactBlockConfig(StrictModel):
     initial_stress: Literal["settle", "geostatic"] = Field(
         "settle", description="settle (geostatic, then damped settling) | geostatic (as it is)")
 
+    @field_validator("size")
+    @classmethod
+    def _size(cls, v: tuple[float, float] | None) -> tuple[float, float] | None:
+        for k, L in enumerate(v or ()):
+            if not (0.0 < L <= 1.0e4 and math.isfinite(L)):
+                raise ValueError(f"[{k}] = {L} m is out of range (allowed: 0 < L <= 10000 m)")
+        return v
+
+    @field_validator("resolutions")
+    @classmethod
+    def _res(cls, v: dict[str, float] | None) -> dict[str, float] | None:
+        if v is not None:
+            if not v:
+                raise ValueError("empty (allowed: at least one name = cell size in m)")
+            for name, h in v.items():
+                if not (0.0 < h <= 10.0 and math.isfinite(h)):
+                    raise ValueError(f"{name} = {h} m is out of range (allowed: 0 < cell size <= 10 m)")
+        return v
+
     @model_validator(mode="after")
     def _check(self) -> "ImpactBlockConfig":
-        if self.size is not None:
-            for k, v in enumerate(self.size):
-                if not (0.0 < v <= 1.0e4 and math.isfinite(v)):
-                    raise ValueError(f"size[{k}] = {v} m is out of range (allowed: 0 < L <= 10000 m)")
         if self.resolutions is not None:
-            if not self.resolutions:
-                raise ValueError("resolutions is empty (allowed: at least one name = cell size in m)")
-            for name, h in self.resolutions.items():
-                if not (0.0 < h <= 10.0 and math.isfinite(h)):
-                    raise ValueError(f"resolutions.{name} = {h} m is out of range (allowed: 0 < cell size <= 10 m)")
             if self.cell_size is None and self.resolution not in self.resolutions:
                 raise ValueError(f"resolution {self.resolution!r} is not in resolutions "
                                  f"(allowed: {', '.join(self.resolutions)})")
@@ -219,6 +230,16 @@ class ImpactBlockConfig(StrictModel):
 
 class ImpactIntegratorConfig(StrictModel):
     cfl: float = Field(0.3, gt=0.0, le=1.0, description="- CFL factor of the MPM time step")
+    bulk_viscosity: tuple[float, float] = Field(
+        (0.42, 1.6), description="- [linear, quadratic] bulk viscosity coefficients of the soil (0: off)")
+
+    @field_validator("bulk_viscosity")
+    @classmethod
+    def _bv(cls, v: tuple[float, float]) -> tuple[float, float]:
+        for k, b in enumerate(v):
+            if not (0.0 <= b <= 10.0):
+                raise ValueError(f"[{k}] = {b} is out of range (allowed: 0 <= b <= 10)")
+        return v
 
 
 class ImpactStopConfig(StrictModel):

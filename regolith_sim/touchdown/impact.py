@@ -217,7 +217,9 @@ def build_impact(cfg: ImpactCaseConfig, resolution: str | None = None, cell_size
                                  void_height=void * h, cell_size=h, ppc=int(b.ppc), boundaries=bnd, gravity=g),
                             source=cfg.source, prefix="block")
     model, state, info = build_soil_block(terrain, cfg.soil_config, dev, check_memory=True)
-    solver = MPMSolver(model, SolverConfig(cfl=float(cfg.integrator.cfl)))
+    b1, b2 = cfg.integrator.bulk_viscosity
+    solver = MPMSolver(model, SolverConfig(cfl=float(cfg.integrator.cfl), bulk_viscosity_linear=float(b1),
+                                           bulk_viscosity_quadratic=float(b2)))
     do_settle = (b.initial_stress == "settle") if settle is None else bool(settle)
     info["settle_result"] = None
     if do_settle:

@@ -99,14 +99,15 @@ def point_label(point_id: str, n: float, variant: str = "") -> str:
 
 def point_case(point_id: str, n: float, soil_overrides: Mapping[str, float] | None = None,
                soil: str | None = None, data: Mapping[str, Any] | None = None, friction: float | None = None,
-               block: Mapping[str, Any] | None = None, name: str | None = None) -> ImpactCaseConfig:
+               block: Mapping[str, Any] | None = None, integrator: Mapping[str, Any] | None = None,
+               name: str | None = None) -> ImpactCaseConfig:
     """The impact case of test point ``point_id`` at cell size ``D/n`` (quarter symmetry).
 
     ``soil_overrides``: soil keys (file units) replacing the material's (the φ′ / E
     bracket); ``soil``: a preset name replacing the material (the bearing bracket, soils
     2 and 3); ``friction``: impactor–soil δ (default :func:`interface_friction` of φ′ for
     the sphere drops, 0.5 for the discs, as for the footpads); ``block``: keys of the
-    ``[block]`` table replacing the defaults."""
+    ``[block]`` table replacing the defaults; ``integrator``: the ``[integrator]`` table."""
     data = data if data is not None else load_experiments()
     pts = {p["id"]: p for p in data["test_points"]}
     if point_id not in pts:
@@ -144,6 +145,8 @@ def point_case(point_id: str, n: float, soil_overrides: Mapping[str, float] | No
         raise ValueError(f"point_case: projectile shape {proj['shape']!r} (allowed: sphere | disc)")
     if block:
         doc["block"].update(block)
+    if integrator:
+        doc["integrator"] = dict(integrator)
     return parse_impact(doc, source=f"test point {point_id}")
 
 

@@ -214,6 +214,8 @@ BAD = [
     ({"gravity": -9.81}, "gravity"),
     ({"block.cell_size": 0.15}, "block.cell_size"),
     ({"block.size": [0.1, 0.6]}, "block.size"),
+    ({"block.size": [-0.6, 0.6]}, "block.size"),
+    ({"block.resolutions": {"a": 0.0}}, "block.resolutions"),
     ({"impactor.motion": "pushed"}, "push_depth"),
     ({"soil": "soil9"}, "soil"),
     ({"soil": {"preset": "soil1", "friction_angle": 95.0}}, "soil.friction_angle"),
@@ -221,6 +223,7 @@ BAD = [
     ({"block.symmetry": "eighth"}, "block.symmetry"),
     ({"block.resolution": "ultra", "block.cell_size": None}, "resolution"),
     ({"contact.friction": -0.1}, "contact.friction"),
+    ({"integrator.bulk_viscosity": [-1.0, 0.0]}, "integrator.bulk_viscosity"),
     ({"impactor.colour": "red"}, "impactor.colour"),
 ]
 

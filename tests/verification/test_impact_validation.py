@@ -12,6 +12,8 @@ from scipy.integrate import solve_ivp
 
 from regolith_sim.verification import impact_validation as iv
 
+P_FB1_COARSE = (20.55, 41.44)  # kPa at 2 and 5 cm, FB1 at D/h = 4 (measured)
+
 
 @pytest.fixture(scope="module")
 def data():
@@ -125,11 +127,10 @@ def test_wood_sphere_drop_at_coarse_cells(tmp_path):
 
 @pytest.mark.slow
 def test_disc_bearing_push_at_coarse_cells(tmp_path):
-    """FB1/FB2 (disc 0.20 m into soil 1) at D/h = 4: the mean pressure at 2 and 5 cm."""
+    """FB1/FB2 (disc 0.20 m pushed into soil 1) at D/h = 4: the mean pressure at 2 and 5 cm,
+    inside Surveyor 3's 20-60 kPa (docs/impact_experiments.md, "Results")."""
     r = iv.run_point("FB1", 4, tmp_path)
     p = {b["penetration_m"]: b["pressure_kPa"] for b in r["bearing"]}
     assert p[0.02] == pytest.approx(P_FB1_COARSE[0], rel=0.05)
     assert p[0.05] == pytest.approx(P_FB1_COARSE[1], rel=0.05)
 
-
-P_FB1_COARSE = (math.nan, math.nan)  # kPa at 2 and 5 cm, D/h = 4 (measured; set below)
