@@ -45,6 +45,8 @@ def cmd_run(a) -> int:
         kw["soil_overrides"] = _set(a.set)
     if a.soil:
         kw["soil"] = a.soil
+    if a.ppc:
+        kw["block"] = {"ppc": a.ppc}
     if a.bulk_viscosity:
         kw["integrator"] = {"bulk_viscosity": list(a.bulk_viscosity)}
     for pid in a.points:
@@ -163,10 +165,12 @@ def _plot(srows, brows, png: Path, out: Path) -> None:
     a.legend(fontsize=6)
     a.grid(alpha=0.3, which="both")
     a = ax[0, 1]
-    for r in srows:
-        if r.variant or abs(r.density_kg_m3 - 700.0) > 1.0 or r.stopping_time_ratio is None:
-            continue
-        a.plot(r.cells_per_diameter, r.stopping_time_ratio, "o", color="tab:brown")
+    for pid, mk in (("SD4", "v"), ("SD5", "o"), ("SD6", "^")):
+        rs = sorted([r for r in srows if r.point == pid and not r.variant and r.stopping_time_ratio is not None],
+                    key=lambda r: r.cells_per_diameter)
+        if rs:
+            a.plot([r.cells_per_diameter for r in rs], [r.stopping_time_ratio for r in rs], mk + "-",
+                   color="tab:brown", label=f"{pid} (h_drop = {rs[0].drop_height_m:g} m)")
     a.axhspan(2.0, 4.0, color="tab:green", alpha=0.15, label="2-4 (acceptance)")
     a.axhline(3.0, color="tab:green", ls="--", lw=1, label="Ambroso 2005b: 3")
     a.set_xlabel("cells per diameter D/h")
@@ -182,6 +186,11 @@ def _plot(srows, brows, png: Path, out: Path) -> None:
             if sub:
                 a.plot([r["diameter_m"] for r in sub], [r["pressure_kPa"] for r in sub], mk + "-", color=c,
                        label=f"{var or 'soil1'}, δ = {100 * dd:g} cm")
+    dd_ = np.linspace(0.2, 0.3, 11)
+    E, nu = 180e3, 0.25  # soil 1: the rigid disc on an elastic half-space, p = 4 E delta / (pi D (1 - nu^2))
+    for dd, c in ((0.02, "tab:blue"), (0.05, "tab:red")):
+        a.plot(dd_, 4 * E * dd / (np.pi * dd_ * (1 - nu**2)) / 1e3, ":", color=c, lw=1,
+               label=f"soil1 elastic half-space, {100 * dd:g} cm")
     a.axhspan(20.0, 60.0, color="0.85", label="Surveyor 3: 20-60 kPa")
     a.set_yscale("log")
     a.set_xlabel("disc diameter D [m]")
@@ -202,6 +211,7 @@ def main(argv=None) -> int:
     r.add_argument("--set", nargs="*", help="soil overrides, e.g. friction_angle=22 youngs_modulus=3000 (file units)")
     r.add_argument("--soil", default=None, help="a soil preset replacing the material (bearing bracket)")
     r.add_argument("--bulk-viscosity", type=float, nargs=2, default=None, help="linear and quadratic coefficients")
+    r.add_argument("--ppc", type=int, default=None, help="particles per cell per direction (default 2)")
     r.add_argument("--device", default=None)
     r.add_argument("--progress", action="store_true")
     p = sub.add_parser("report")
