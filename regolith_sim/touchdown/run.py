@@ -30,6 +30,8 @@ from regolith_sim.config.base import read_toml
 from regolith_sim.config.case import CaseConfig, MPMTerrainConfig, RigidTerrainConfig, load_case
 from regolith_sim.config.drop_test import load_drop_test
 from regolith_sim.config.errors import ConfigError
+from regolith_sim.config.impact import load_impact
+from regolith_sim.config.matrix import dumps_toml
 from regolith_sim.config.loader import file_kind
 from regolith_sim.config.resolved import resolved_case_files, resolved_drop_test_text
 from regolith_sim.io.atomic import atomic_write_text
@@ -40,6 +42,7 @@ from .checkpoint import CHECKPOINT_FILE
 from .coupled import run_coupled_case
 from .drop_test import run_drop_test
 from .errors import SimulationError
+from .impact import run_impact
 from .preflight import check_case, check_device, check_output_dir, estimate_output_bytes
 from .rigid import run_rigid_case
 from .setup import resolve_mpm
@@ -149,7 +152,9 @@ def run_case_file(path: str | Path, out_dir: str | Path, device: str | None = No
     ``duration`` (s) replaces the case's simulated time; ``settle=False`` skips the
     settling stage of the soil block (MPM cases only). A drop-test file
     (``kind = "drop_test"``) runs :func:`regolith_sim.touchdown.drop_test.run_drop_test`
-    (the MPM-only options are refused).
+    (the MPM-only options are refused); an impact file (``kind = "impact"``) runs
+    :func:`regolith_sim.touchdown.impact.run_impact` (``resolution``, ``device``,
+    ``duration``, ``settle`` and ``progress`` apply).
 
     SIGINT/SIGTERM stop the run at the end of the current step: the rows so far, a
     partial ``summary.json`` (``"status": "interrupted"``, ``simulated_s`` the time
@@ -158,7 +163,11 @@ def run_case_file(path: str | Path, out_dir: str | Path, device: str | None = No
     ``exit_code`` 130 or 143, its ``resume`` the command that continues the run).
     """
     with interrupts.stop_signals():
-        if file_kind(read_toml(path), source=str(path)) == "drop_test":
+        kind = file_kind(read_toml(path), source=str(path))
+        if kind == "impact":
+            return _run_impact(path, out_dir, device, resolution, resume, progress, frame_rate, checkpoint_interval,
+                               checkpoint_wall_interval, duration, settle, overwrite)
+        if kind == "drop_test":
             return _run_drop_test(path, out_dir, device, resolution, resume, duration, settle, frame_rate,
                                   checkpoint_interval, checkpoint_wall_interval, overwrite)
         return _run_case(path, Path(out_dir), device, resolution, resume, progress, frame_rate, checkpoint_interval,
@@ -265,6 +274,35 @@ def _read_summary(out: Path) -> dict[str, Any]:
     except (OSError, ValueError):
         raise ConfigError(f"{out}: run.json says complete but summary.json is unreadable (allowed: --overwrite to "
                           f"run it again)", field="out") from None
+
+
+def _run_impact(path, out_dir, device, resolution, resume, progress, frame_rate, checkpoint_interval,
+                checkpoint_wall_interval, duration, settle, overwrite) -> dict[str, Any]:
+    for name, given in (("resume", resume), ("frame_rate", frame_rate is not None),
+                        ("checkpoint_interval", checkpoint_interval is not None),
+                        ("checkpoint_wall_interval", checkpoint_wall_interval is not None)):
+        if given:
+            raise ConfigError(f"--{name.replace('_', '-')} does not apply to an impact run (allowed: leave it out)",
+                              field=name, source=str(path))
+    if duration is not None and not (math.isfinite(duration) and 0.0 < duration <= 600.0):
+        raise ConfigError(f"{duration} is out of range (allowed: 0 < duration <= 600 s)", field="duration",
+                          source=str(path))
+    cfg = load_impact(path)
+    dev = check_device(device)
+    out = Path(out_dir)
+    resolved = {"config.resolved.toml": dumps_toml(cfg.resolved(), header="resolved configuration")}
+    settings = {"resolution": resolution, "duration": duration, "settle": settle}
+    claim = _open_folder(out, case=cfg.name, mode="impact", digest=folder.files_hash(resolved, **settings),
+                         settings=settings, overwrite=overwrite, resume=False, need_bytes=64 * 2**20,
+                         resolved=resolved)
+    try:
+        summary = run_impact(cfg, out, resolution=resolution, device=dev, duration=duration,
+                             settle=None if settle else False, progress=progress)
+    except BaseException as exc:
+        folder.finish(out, claim.record, "failed", None, error=f"{type(exc).__name__}: {exc}".splitlines()[0])
+        raise
+    folder.finish(out, claim.record, "complete", summary.get("simulated_s"))
+    return summary
 
 
 def _run_drop_test(path, out_dir, device, resolution, resume, duration, settle, frame_rate, checkpoint_interval,

@@ -216,7 +216,7 @@ class Claim:
 
 def claim(out_dir: str | Path, *, case: str, mode: str, digest: str, settings: dict[str, Any],
           overwrite: bool = False, resume: bool = False, dry_run: bool = False) -> Claim:
-    """Decide whether the run of ``case`` (``mode`` rigid | mpm | drop_test, configuration
+    """Decide whether the run of ``case`` (``mode`` rigid | mpm | drop_test | impact, configuration
     hash ``digest``, ``settings`` as recorded) may go into ``out_dir`` (rules in the module
     docstring); refusals are one-line :class:`ConfigError` s naming ``out`` or ``resume``.
     Unless ``dry_run`` (what ``regolith check --out`` does), the folder is then prepared:
