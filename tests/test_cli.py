@@ -95,7 +95,7 @@ def test_bad_values_fail_in_one_line_without_traceback(fx, tmp_path):
         assert r.returncode == 2 and len(lines) == 1 and "Traceback" not in r.stderr, (label, r.stderr)
         assert "allowed" in lines[0] or "choose from" in lines[0] or "not allowed with" in lines[0], (label, lines[0])
         assert lines[0].startswith(f"regolith {args[0]}: error: argument "), (label, lines[0])
-    assert seen == {"run", "check", "matrix", "stability", "validate"}  # render's and sweep-report's come later
+    assert seen == {"run", "check", "matrix", "stability", "validate", "converge"}  # render's and sweep-report's come later
 
 
 @pytest.mark.slow

@@ -44,7 +44,7 @@ from regolith_sim.io.summary import jsonable
 from regolith_sim.touchdown import frames
 from regolith_sim.touchdown.coupled import run_coupled_case
 from regolith_sim.touchdown.errors import SimulationError
-from regolith_sim.touchdown.preflight import preflight
+from regolith_sim.touchdown.preflight import check_output_dir, preflight
 from regolith_sim.touchdown.setup import resolve_mpm
 
 from .convergence import LadderResult, Quantity, VariantCheck, evaluate_ladder, extract, variant_check
@@ -295,7 +295,9 @@ def run_converge(case_path: str | Path, levels: Sequence[str], out_dir: str | Pa
         gap_check = 2.0 * h[finest] + BASE_GAP
         vv_check, tau_check = release_for_gap(case, gap_check, case.touchdown.gap)
     out = Path(out_dir) if out_dir is not None else Path(f"converge_{path.stem}")
-    out.mkdir(parents=True, exist_ok=True)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"{out} is a file (allowed: a folder)", field="out")
+    check_output_dir(out, 0)  # writable, before any run
 
     base = dict(cfl=BASE_CFL, gap=case.touchdown.gap, vertical_speed=case.touchdown.vertical_speed,
                 duration=case.duration)
