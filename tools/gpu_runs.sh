@@ -44,10 +44,16 @@
 #   newton    regolith_sim (particle contact, its step as a CUDA graph) against Newton's
 #             implicit MPM, then regolith_sim alone with plain launches, and the node-band
 #             collider for reference                                         (~4 min; needs `newton`)
+# stages of the convergence study (regolith converge on the per-footpad patches):
+#   ladder    the refinement ladder paper, fine, finer, finest of the cases in LADDER_CASES
+#             (default 07 09: case numbers of cases/paper), 0.4 s, with the gap and CFL
+#             checks at finest -> OUT_DIR/converge_case_XX/                   (~2.5 min a case)
+#   patchmatrix the 21 cases on the patches (cases/paper_patches) at PATCH_LEVEL (default
+#             finer), the whole second -> OUT_DIR/patches_<level>/            (~4 min at finer)
 #   summary   tar of every summary.csv, summary.json, timeseries.csv and JSON file under OUT_DIR
 #             -> OUT_DIR/summaries.tgz
 set -euo pipefail
-stage=${1:?stage: paper | honeycomb | fine | finer7 | domain | finer | bench | largest | gputests | coupled7 | matrix | stepcmp | settle | patches | memory | newton | summary}
+stage=${1:?stage: paper | honeycomb | fine | finer7 | domain | finer | bench | largest | gputests | coupled7 | matrix | stepcmp | settle | patches | memory | newton | ladder | patchmatrix | summary}
 out=${2:?output folder}
 mkdir -p "$out"
 if [ -d .wpcache ] && [ -z "${WARP_CACHE_PATH:-}" ]; then export WARP_CACHE_PATH="$PWD/.wpcache"; fi
@@ -110,6 +116,14 @@ case "$stage" in
              | tee "$out/newton_ours_nograph.jsonl"
            run python3 tools/bench_newton.py --device cuda:0 --cell 0.05,0.025 --duration 0.3 --only ours --contact grid --graph \
              | tee "$out/newton_ours_grid.jsonl" ;;
+  ladder)  for n in ${LADDER_CASES:-07 09}; do
+             run timeout "${LADDER_TIMEOUT:-400}" "${REG[@]}" converge cases/paper/case_$n.toml --terrain lander_patches \
+               --levels ${LADDER_LEVELS:-paper,fine,finer,finest} --duration ${LADDER_DURATION:-0.4} --device cuda \
+               --out "$out/converge_case_$n" --no-progress || echo "ladder of case $n stopped (exit $?)" >&2
+           done ;;
+  patchmatrix) lev=${PATCH_LEVEL:-finer}
+           run timeout "${PATCH_TIMEOUT:-540}" "${REG[@]}" matrix cases/paper_patches --out "$out/patches_$lev" --resolution "$lev" \
+             --device cuda --frame-rate 0 --no-progress || echo "matrix stopped (exit $?): repeat the stage for the rest" >&2 ;;
   summary) (cd "$out" && find . \( -name 'summary.csv' -o -name 'summary.json' -o -name 'timeseries.csv' -o -name '*.json' -o -name '*.jsonl' \) -print0 \
              | tar -czf summaries.tgz --null -T -) ; ls -l "$out/summaries.tgz" ;;
   *) echo "unknown stage: $stage" >&2; exit 2 ;;

@@ -20,7 +20,8 @@ sys.path.insert(0, str(ROOT))
 from regolith_sim.config.errors import ConfigError  # noqa: E402
 from regolith_sim.study.matrix import write_case_files  # noqa: E402
 
-MATRICES = [ROOT / "cases" / "paper" / "matrix.toml", ROOT / "cases" / "paper_honeycomb" / "matrix.toml"]
+MATRICES = [ROOT / "cases" / "paper" / "matrix.toml", ROOT / "cases" / "paper_honeycomb" / "matrix.toml",
+            ROOT / "cases" / "paper_patches" / "matrix.toml"]
 GENERATOR = "tools/make_paper_cases.py"
 
 

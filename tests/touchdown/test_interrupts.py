@@ -22,6 +22,7 @@ from regolith_sim.config.errors import ConfigError
 from regolith_sim.config.resolved import resolved_case_files
 from regolith_sim.io.timeseries import read_timeseries_csv
 from regolith_sim.touchdown import interrupts, run_folder
+from regolith_sim.touchdown import rigid as rigid_mod
 from regolith_sim.touchdown.run import run_case_file
 
 from conftest import ROOT, coarse_case  # noqa: E402
@@ -81,22 +82,27 @@ def _check_interrupted(out: Path, rc: int, err: str, sig: int, mpm: bool) -> flo
     return t
 
 
-def test_sigint_in_process_stops_a_rigid_run_at_the_end_of_an_interval(tmp_path):
-    case = rigid_case(tmp_path, duration=6.0)
+def test_sigint_in_process_stops_a_rigid_run_at_the_end_of_an_interval(tmp_path, monkeypatch):
+    case = rigid_case(tmp_path, duration=1.0)
     out = tmp_path / "out"
-    timer = threading.Timer(3.0, signal.raise_signal, (signal.SIGINT,))  # arrives mid-run (about 9 s of stepping)
-    timer.start()
-    try:
-        with pytest.raises(interrupts.RunInterrupted) as info:
-            run_case_file(case, out, progress=False)
-    finally:
-        timer.cancel()
+    advance, calls = rigid_mod.LanderIntegrator.advance, [0]
+
+    def advance_then_signal(self, *args, **kwargs):  # SIGINT inside the 60th output interval (t = 0.3 s)
+        calls[0] += 1
+        if calls[0] == 60:
+            signal.raise_signal(signal.SIGINT)
+        return advance(self, *args, **kwargs)
+
+    monkeypatch.setattr(rigid_mod.LanderIntegrator, "advance", advance_then_signal)
+    with pytest.raises(interrupts.RunInterrupted) as info:
+        run_case_file(case, out, progress=False)
     exc = info.value
     assert exc.exit_code == 130 and exc.time_s is not None and "--resume" in exc.resume
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "interrupted" and summary["simulated_s"] == pytest.approx(exc.time_s)
     rows = read_timeseries_csv(out / "timeseries.csv")["time_s"]
     # every row up to the time reached, at the case's 200 rows/s
+    assert exc.time_s == pytest.approx(0.3, abs=1e-9)  # the end of the interval the signal came in
     assert rows.size == round(exc.time_s * 200) + 1 and np.allclose(np.diff(rows), 1 / 200)
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler   # the handler is given back
 
