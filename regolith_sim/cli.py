@@ -23,7 +23,7 @@ import sys
 import traceback
 from typing import Sequence
 
-from regolith_sim import __version__
+from regolith_sim._version import __version__
 from regolith_sim.config.errors import ConfigError
 from regolith_sim.touchdown.errors import SimulationError
 from regolith_sim.touchdown.interrupts import RunInterrupted

@@ -20,10 +20,10 @@ import grimp
 
 ROOT = Path(__file__).resolve().parents[1]
 #: rooms from the top; rooms of one row must not import each other
-LAYERS = [["cli"], ["check", "study", "verification"], ["touchdown"], ["coupling"],
-          ["lander", "mpm", "io", "config"], ["contact", "materials", "data"]]
-ROLE = {"cli": "argument parsing", "check": "regolith check", "study": "many runs", "verification": "test problems",
-        "touchdown": "one run of one case", "coupling": "footpads on the MPM grid", "lander": "rigid lander, struts",
+LAYERS = [["cli"], ["api"], ["check", "study", "verification"], ["touchdown"], ["coupling"],
+          ["lander", "mpm", "io"], ["config"], ["contact", "materials", "data", "console"]]
+ROLE = {"cli": "argument parsing", "api": "Python interface of a run", "console": "log lines, Warp start", "check": "regolith check", "study": "many runs", "verification": "test problems",
+        "touchdown": "one run of one case", "coupling": "footpad-soil contact", "lander": "rigid lander, struts",
         "mpm": "MPM solver", "io": "files and plots", "config": "input files", "contact": "rigid-ground laws",
         "materials": "constitutive laws", "data": "built-in inputs"}
 
@@ -45,9 +45,9 @@ def main(argv=None) -> int:
     for m in sorted(g.modules):
         for dep in g.find_modules_directly_imported_by(m):
             ra, rb = room_of(m), room_of(dep)
-            if ra == rb or ra == "__init__":
+            if ra == rb or ra in ("__init__", "_version"):
                 continue
-            if rb == "__init__":  # the package's __version__
+            if rb in ("__init__", "_version"):  # the package's __version__
                 continue
             edges[(ra, rb)] = edges.get((ra, rb), 0) + 1
             if level[ra] >= level[rb]:

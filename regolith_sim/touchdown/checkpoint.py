@@ -53,7 +53,7 @@ from typing import Any
 import numpy as np
 import warp as wp
 
-from regolith_sim import __version__
+from regolith_sim._version import __version__
 from regolith_sim.config.errors import ConfigError
 from regolith_sim.io.atomic import atomic_open, json_default
 

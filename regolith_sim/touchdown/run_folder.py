@@ -38,7 +38,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from regolith_sim import __version__
+from regolith_sim._version import __version__
 from regolith_sim.config.errors import ConfigError
 from regolith_sim.config.resolved import RESOLVED_FILES
 from regolith_sim.io.atomic import atomic_write_json

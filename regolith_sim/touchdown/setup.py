@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 import warp as wp
 
-from regolith_sim import __version__
+from regolith_sim._version import __version__
 from regolith_sim.config.errors import ConfigError
 from regolith_sim.config.soil import Soil, load_soil
 from regolith_sim.config.terrain import Terrain, load_terrain, terrain_path
