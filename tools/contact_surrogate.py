@@ -211,14 +211,16 @@ _DEFAULTS = dict(soil_keys={}, stiffness_scale=1.0, ppc=2, bulk_viscosity=None, 
 def rim_band(x0, eps_p, volume0, axis_xy, surface_z, depth=(0.02, 0.05), r_search=(0.08, 0.3)) -> dict:
     """The shear band under the pad rim: the radial profile of the equivalent plastic
     strain (mean per radial bin of one particle spacing, particles at ``depth`` m below
-    the initial surface in the initial configuration), its peak value and radius in
-    ``r_search`` (m) and its full width at half the peak (m)."""
+    the initial surface in the initial configuration; the window is widened to hold the
+    top particle layer at coarse cell sizes), its peak value and radius in ``r_search``
+    (m) and its full width at half the peak (m)."""
     x0 = np.asarray(x0, dtype=np.float64)
     e = np.asarray(eps_p, dtype=np.float64)
     dp = float(np.cbrt(np.min(volume0)))
     r = np.hypot(x0[:, 0] - axis_xy[0], x0[:, 1] - axis_xy[1])
     z = surface_z - x0[:, 2]
-    m = (z > depth[0]) & (z < depth[1]) & (r < r_search[1] + 0.2)
+    lo, hi = (depth[0], depth[1]) if 1.01 * dp <= depth[1] else (0.4 * dp, 1.01 * dp)
+    m = (z > lo) & (z < hi) & (r < r_search[1] + 0.2)
     edges = np.arange(0.0, r_search[1] + 0.2 + dp, dp)
     idx = np.digitize(r[m], edges) - 1
     n = np.bincount(idx, minlength=len(edges))[: len(edges) - 1]
