@@ -41,6 +41,7 @@ from regolith_sim.config.case import CaseConfig, MPMTerrainConfig, load_case
 from regolith_sim.config.errors import ConfigError
 from regolith_sim.io.atomic import atomic_write_json, atomic_write_text
 from regolith_sim.io.summary import jsonable
+from regolith_sim.touchdown import checkpoint as ckpt
 from regolith_sim.touchdown import frames
 from regolith_sim.touchdown.coupled import run_coupled_case
 from regolith_sim.touchdown.errors import SimulationError
@@ -203,8 +204,9 @@ def _run_one(case: CaseConfig, run: LevelRun, out: Path, *, device: str | None, 
     t0 = time.perf_counter()
     try:
         preflight(case, folder, resolution=run.level, frame_rate=frame_rate)
+        resume = ckpt.checkpoint_path(folder).is_file()  # a stopped ladder's run continues from its checkpoint
         run.summary = run_coupled_case(case, folder, device=device, resolution=run.level, progress=progress,
-                                       frame_rate=frame_rate, settle=settle, resume=True, cfl=cfl)
+                                       frame_rate=frame_rate, settle=settle, resume=resume, cfl=cfl)
         run.status = "finished"
     except (SimulationError, ConfigError) as exc:
         run.status, run.error = "failed", str(exc)
