@@ -135,8 +135,10 @@ def test_signals_on_a_rigid_run(tmp_path, sig):
                    stdout=subprocess.DEVNULL)
     proc = subprocess.Popen(_cli("run", str(case), "--out", str(out), "--no-progress"), stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE, text=True)
-    # stopped 2.5 s after it started (of about 10 s; the rows are in memory until the end)
-    stop_when(proc, out, sig, lambda o: _record(o).get("status") == "running", delay=2.5)
+    # stopped at 40 % of the reference run's own time (about 2 s of stepping on 2 cores; the rows are in
+    # memory until the end)
+    wall = json.loads((ref / "summary.json").read_text())["wall_time_s"]
+    stop_when(proc, out, sig, lambda o: _record(o).get("status") == "running", delay=0.4 * wall)
     err = proc.communicate(timeout=120)[1]
     _check_interrupted(out, proc.returncode, err, sig, mpm=False)
     r = subprocess.run(_cli("run", str(case), "--out", str(out), "--no-progress", "--resume"), capture_output=True,
