@@ -104,8 +104,9 @@ def test_killed_worker_is_retried_and_a_dead_case_recorded(tmp_path, local_ray):
     rows = {r["case"]: r for r in mx.read_summary_csv(out / "summary.csv")}
     assert rows["r_0"]["status"] == "ok" and rows["r_1"]["status"] == "ok"
     assert rows["r_2"]["status"] == "failed" and "worker died" in rows["r_2"]["error"]
-    # r_1 died once and was resumed; r_2 was tried twice, then recorded
-    assert (out / "r_1" / "attempts.txt").read_text().split() == ["False", "True"]
+    # r_1 died once (before its run took the folder: nothing to resume, so the retry starts it afresh) and
+    # was run again; r_2 was tried twice, then recorded
+    assert (out / "r_1" / "attempts.txt").read_text().split() == ["False", "False"]
     assert len((out / "r_2" / "attempts.txt").read_text().split()) == 2
     rec = json.loads((out / "r_2" / "matrix_case.json").read_text())
     assert rec["status"] == "failed" and rec["attempts"] == 2 and (out / "r_2" / "error.txt").exists()
