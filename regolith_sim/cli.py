@@ -294,11 +294,22 @@ class _Stopped(BaseException):
 
 #: set once the command has done its work: a signal from then on is let pass (the process is ending)
 _DONE = [False]
+#: the stop signal that arrived outside a run (None: none); kept because a library may swallow
+#: the exception the handler raises (trimesh wraps its optional imports in ``except BaseException``)
+_PENDING: list[int | None] = [None]
 
 
 def _stop_now(signum: int, frame) -> None:
     if not _DONE[0]:
+        _PENDING[0] = int(signum)
         raise _Stopped(signum)
+
+
+def _stopped_while_importing() -> None:
+    """Stop the command if a signal arrived while its modules were imported, even where an
+    imported library caught the exception that the handler raised."""
+    if _PENDING[0] is not None:
+        raise _Stopped(_PENDING[0])
 
 
 def _ignore_stop_signals() -> None:
@@ -339,6 +350,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     # SIGTERM stop the command at once with one line and the shell's exit status
     previous = {}
     _DONE[0] = False
+    _PENDING[0] = None
     for sig in (signal.SIGINT, signal.SIGTERM):
         try:
             previous[sig] = signal.signal(sig, _stop_now)
@@ -364,6 +376,7 @@ def _main(args: argparse.Namespace, verbosity: int) -> int:
 
         configure_logging(verbosity)
         init_warp(verbosity, cuda_wanted=_wants_cuda(args))
+        _stopped_while_importing()
         code = _command(args) or 0
         _DONE[0] = True
         return code
@@ -399,10 +412,12 @@ def _command(args: argparse.Namespace) -> int:
     """Run the parsed command; returns its exit status."""
     if args.command == "check":
         from regolith_sim.check import check_text
+        _stopped_while_importing()
 
         print(check_text(args.file, resolution=args.resolution, device=args.device, out=args.out))
     elif args.command == "run":
         from regolith_sim.api import run_case
+        _stopped_while_importing()
 
         res = run_case(args.case, args.out, device=args.device, resolution=args.resolution,
                        resume=args.resume, overwrite=args.overwrite, progress=not args.no_progress,
@@ -413,6 +428,7 @@ def _command(args: argparse.Namespace) -> int:
         print(res.headline)
     elif args.command == "matrix":
         from regolith_sim.study.matrix import matrix_exit_status, run_matrix
+        _stopped_while_importing()
 
         summary = run_matrix(args.cases, args.out, resolution=args.resolution, workers=args.workers,
                              device=args.device, backend=args.backend, address=args.address,
@@ -423,10 +439,12 @@ def _command(args: argparse.Namespace) -> int:
         return EXIT_FAILURES if matrix_exit_status(summary) else 0
     elif args.command == "sweep-report":
         from regolith_sim.study.sweep import write_report
+        _stopped_while_importing()
 
         print(f"report: {write_report(args.out_dir, use_salib=False if args.no_salib else None)}")
     elif args.command == "stability":
         from regolith_sim.study.stability import run_stability
+        _stopped_while_importing()
 
         res = run_stability(args.case, args.out, slope_max=args.slope_max, tol=args.tol,
                             map_slopes=args.map_slopes, map_vh=args.map_vh, progress=not args.no_progress)
@@ -436,6 +454,7 @@ def _command(args: argparse.Namespace) -> int:
     elif args.command == "validate":
         from regolith_sim.touchdown.preflight import check_device
         from regolith_sim.verification.mpm_core import column_collapse_verdict, run_column_collapse
+        _stopped_while_importing()
 
         summary = run_column_collapse(args.out, device=check_device(args.device), aspect=args.aspect)
         ok, line = column_collapse_verdict(summary)
@@ -443,12 +462,14 @@ def _command(args: argparse.Namespace) -> int:
         return 0 if ok else EXIT_CHECK_FAILED
     elif args.command == "converge":
         from regolith_sim.study.converge import converge_command
+        _stopped_while_importing()
 
         return converge_command(args.case, args.levels, args.out, device=args.device, duration=args.duration,
                                 terrain=args.terrain, quantities=args.quantities, checks=args.checks,
                                 frame_rate=args.frame_rate, settle=not args.no_settle, progress=not args.no_progress)
     elif args.command == "render":
         from regolith_sim.io.render import RenderUnavailable, render_command
+        _stopped_while_importing()
 
         try:
             for path in render_command(args.run_dir, time=args.time, times=args.times, field=args.field,

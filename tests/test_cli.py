@@ -9,11 +9,14 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import json
+import signal
 import subprocess
 import sys
+import time
 
 import pytest
 
+from regolith_sim import console
 from regolith_sim.cli import build_parser, main
 from regolith_sim.console import CUDA_DRIVER_WARNING
 from regolith_sim.io import plots
@@ -54,6 +57,33 @@ def test_run_prints_its_result_in_one_line(tmp_path, capsys):
     assert main(["run", str(case), "--out", str(tmp_path / "o"), "--no-progress"]) == 0
     last = capsys.readouterr().out.strip().splitlines()[-1]
     assert last.startswith("c (rigid): complete; max axial compression ") and last.endswith("deg)")
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_stop_signal_that_a_library_swallows_while_the_command_starts_still_stops_it(tmp_path, monkeypatch,
+                                                                                      capsys, sig):
+    """trimesh wraps its optional imports in ``except BaseException``: a signal that comes
+    while it is imported has its exception caught there. The command stops all the same,
+    before the run takes its folder (before: the run went on to the end and exited 0)."""
+    real = console.init_warp
+
+    def init_then_swallow(*args, **kwargs):
+        real(*args, **kwargs)
+        try:  # what trimesh does around `from scipy.spatial import cKDTree`
+            signal.raise_signal(sig)
+            time.sleep(0.01)
+        except BaseException:  # noqa: BLE001
+            pass
+
+    monkeypatch.setattr(console, "init_warp", init_then_swallow)
+    case = tmp_path / "c.toml"
+    case.write_text(trials.rigid_case_text(name="c", duration=0.05))
+    out = tmp_path / "o"
+    code = main(["run", str(case), "--out", str(out), "--no-progress", "-q"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 128 + sig
+    assert len(err) == 1 and "stopped outside a run" in err[0]
+    assert not out.exists()
 
 
 @pytest.fixture(scope="module")
