@@ -18,7 +18,8 @@ Three sets, each run as a new user would, through ``python3 -m regolith_sim.cli`
   start before that, a few seconds of imports, is tried by two kills at fixed times),
   each followed by
   ``--resume`` (and ``--overwrite`` where the resume refuses: no checkpoint yet). Wanted:
-  130/143 with one line saying how to resume (SIGKILL: -9, nothing printed), no
+  130/143 with one line saying how to resume (SIGKILL: -9, nothing printed) — or 0 where
+  the signal came after the last step (the run says so) or after the run was complete —, no
   temporary file left after the resume, and the final ``timeseries.csv``, ``summary.json``
   (without wall times) and VTK frames equal, byte for byte, to an uninterrupted run's.
 
@@ -328,13 +329,18 @@ def run_kill_trials(work: Path, n: int, seed: int) -> list[dict]:
         while time.monotonic() - t0 < at and proc.poll() is None:
             time.sleep(0.01)
         finished_first = proc.poll() is not None
+        t_sent = time.time()
         if not finished_first:
             proc.send_signal(sig)
         err = proc.communicate(timeout=600)[1]
         rec = _record(out)
         stopped = {"rc": proc.returncode, "line": _one_line_text(err), "status": rec.get("status"),
                    "time_reached_s": rec.get("time_reached_s"), "checkpoint": (out / "checkpoint.npz").is_file(),
-                   "temporary_files": len(_temporary(out))}
+                   "temporary_files": len(_temporary(out)),
+                   # a run that took the signal and ended complete says why: the signal came after its last step
+                   "after_last_step": "arrived after the last step" in err,
+                   "complete_before_signal": rec.get("status") == "complete"
+                   and (out / "run.json").stat().st_mtime <= t_sent}
         resume = _cli(["run", str(cases[kind]), "--out", str(out), "--no-progress", "--resume"])
         steps = [("resume", resume.returncode, _one_line_text(resume.stderr))]
         if resume.returncode != 0:
@@ -354,14 +360,16 @@ def run_kill_trials(work: Path, n: int, seed: int) -> list[dict]:
 
 def kill_ok(r: dict) -> bool:
     """Whether a stopped run gave what is wanted: the signal's exit status with one line
-    saying how to go on (SIGKILL: -9), or, where the signal came after the last step, a
-    complete run (0); then, after the resume, the uninterrupted run's result, no
-    temporary file, the record ``complete``."""
+    saying how to go on (SIGKILL: -9), or, where the signal came after the last step (the
+    run says so) or after the run was complete, a complete run (0); then, after the
+    resume, the uninterrupted run's result, no temporary file, the record ``complete``."""
     s = r["stopped"]
     want = {"SIGINT": 130, "SIGTERM": 143, "SIGKILL": -9}[r["signal"]]
     line = s.get("line") or ""
-    if r["finished_first"] or (s["rc"] == 0 and s["status"] == "complete"):
+    if r["finished_first"]:
         stop_ok = True
+    elif s["rc"] == 0 and s["status"] == "complete":  # a signal that went unheeded is a defect
+        stop_ok = bool(s.get("after_last_step") or s.get("complete_before_signal"))
     elif r["signal"] == "SIGKILL":
         stop_ok = s["rc"] == want
     elif s["status"] is None:  # before the run took its folder: nothing of it exists
@@ -466,6 +474,14 @@ def markdown(results: list[dict]) -> str:
             then = "; ".join(f"{a}: {rc}" for a, rc, _ in r["then"])
             t = s["time_reached_s"]
             st = f"{s['status']}" + (f", t = {t:.3g} s" if isinstance(t, (int, float)) else "")
+            if r["finished_first"]:
+                st += " (ended before the signal; none sent)"
+            elif s["status"] is None:
+                st = "no run yet (stopped before it took its folder)"
+            elif s["rc"] == 0 and s["status"] == "complete":
+                st += (" (signal after the last step)" if s.get("after_last_step") else
+                       " (signal after the run was complete)" if s.get("complete_before_signal") else
+                       " (**signal unheeded**)")
             at = (f"{r['at_wall_s']} after start" if r.get("from") == "start"
                   else f"{r['at_wall_s']} of {r['of_wall_s']}")
             lines.append(f"| {r['trial']} | {r['case']} | {r['signal']} | {at} | "
