@@ -7,12 +7,15 @@ the plots."""
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import importlib.util
 import json
 import signal
 import subprocess
 import sys
 import time
+import types
 
 import pytest
 
@@ -130,8 +133,17 @@ def test_bad_values_fail_in_one_line_without_traceback(fx, tmp_path):
 
 @pytest.mark.slow
 def test_every_trial_of_bad_cli_values(tmp_path):
+    """Every bad option value of tools/reliability_trials.py, in this process (the tool runs each
+    in a new interpreter: 3 s of start-up a trial); ``cli.main`` returns the exit status."""
     fxd = trials.make_fixtures(tmp_path)
-    res = trials.run_cli_trials(tmp_path, fxd)
+
+    def in_process(argv):
+        out, err = io.StringIO(), io.StringIO()
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            rc = main(argv)
+        return types.SimpleNamespace(returncode=rc, stdout=out.getvalue(), stderr=err.getvalue())
+
+    res = trials.run_cli_trials(tmp_path, fxd, call=in_process)
     bad = [r for r in res if not r["ok"]]
     assert not bad, bad
     assert len(res) == len(trials.CLI_TRIALS) >= 60

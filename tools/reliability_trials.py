@@ -274,13 +274,17 @@ def cli_argv(argv: list[str], fx: dict[str, Path], new: Path) -> list[str]:
     return [a.format(new=new, **{k: str(v) for k, v in fx.items()}) for a in argv]
 
 
-def run_cli_trials(work: Path, fx: dict[str, Path]) -> list[dict]:
+def run_cli_trials(work: Path, fx: dict[str, Path], call=None) -> list[dict]:
+    """Every :data:`CLI_TRIALS` entry through ``call(argv)`` -> an object with
+    ``returncode``, ``stdout`` and ``stderr`` (default: a new ``python3 -m
+    regolith_sim.cli`` process; the tests pass an in-process call of ``cli.main``)."""
+    call = call or _cli
     out = []
     before = _tree_digest(fx["done"])
     for i, (label, argv) in enumerate(CLI_TRIALS):
         new = work / "cli" / f"out_{i:02d}"
         args = cli_argv(argv, fx, new)
-        r = _cli(args + (["--no-progress"] if args[0] in ("run", "stability", "matrix") else []))
+        r = call(args + (["--no-progress"] if args[0] in ("run", "stability", "matrix") else []))
         line = _one_line(r)
         made = new.exists()
         ok = (r.returncode in (2, 4) and line is not None and "Traceback" not in r.stderr + r.stdout
