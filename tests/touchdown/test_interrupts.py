@@ -29,8 +29,8 @@ from conftest import ROOT, coarse_case  # noqa: E402
 RIGID = ROOT / "cases" / "examples" / "cel_rigid_flat.toml"
 
 
-def rigid_case(d: Path, duration: float = 6.0, name: str = "rk") -> Path:
-    """The flat rigid-ground case, long enough (about 10 s of wall time) to be stopped mid-run."""
+def rigid_case(d: Path, duration: float = 3.0, name: str = "rk") -> Path:
+    """The flat rigid-ground case, long enough (about 1 s of stepping on 2 cores) to be stopped mid-run."""
     text = RIGID.read_text().replace('name = "cel_rigid_flat"', f'name = "{name}"')
     text = text.replace("duration = 2.0", f"duration = {duration}").replace("timeseries_rate = 1000.0",
                                                                             "timeseries_rate = 200.0")
