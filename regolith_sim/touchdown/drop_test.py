@@ -33,6 +33,7 @@ from regolith_sim.config.drop_test import DropTestConfig, load_drop_test
 from regolith_sim.config.errors import ConfigError
 from regolith_sim.config.resolved import resolved_drop_test_text
 from regolith_sim.io.atomic import atomic_open, atomic_write_bytes, atomic_write_text
+from regolith_sim.io.figures import new_figure
 from regolith_sim.io.summary import write_summary
 from regolith_sim.lander.drop_rig import CHANNELS, DropRig, TyreLaw, run_drop_rigs
 from regolith_sim.lander.strut_oleo import gas_spring_np, make_oleo_params
@@ -111,15 +112,6 @@ def _csv_text(series: dict[str, np.ndarray]) -> str:
     return buf.getvalue()
 
 
-def _figure(nrows: int, ncols: int, size: tuple[float, float]):
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=size, layout="constrained")
-    FigureCanvasAgg(fig)
-    return fig, fig.subplots(nrows, ncols, squeeze=False)
-
-
 def _png(fig) -> bytes:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110)
@@ -130,7 +122,7 @@ def plot_history(series: dict[str, np.ndarray], title: str, reference: dict[str,
                  t_contact: float = 0.0) -> bytes:
     """Ground forces, strut force parts and displacements against time from first contact
     ``t_contact`` (s) (PNG bytes)."""
-    fig, ax = _figure(2, 1, (7.0, 6.0))
+    fig, ax = new_figure(2, 1, (7.0, 6.0))
     t = 1e3 * (series["time_s"] - t_contact)
     a = ax[0, 0]
     a.plot(t, 1e-3 * series["ground_fz_N"], "k", lw=1.6, label="ground vertical force")
@@ -162,7 +154,7 @@ def plot_history(series: dict[str, np.ndarray], title: str, reference: dict[str,
 
 def plot_force_stroke(series: dict[str, np.ndarray], strut, title: str) -> bytes:
     """Strut force against stroke with the gas-spring curve (PNG bytes)."""
-    fig, ax = _figure(1, 1, (6.0, 4.2))
+    fig, ax = new_figure(1, 1, (6.0, 4.2))
     a = ax[0, 0]
     s = series["stroke_m"]
     a.plot(1e3 * s, 1e-3 * series["strut_force_N"], "k", lw=1.4, label="strut force")
