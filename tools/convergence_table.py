@@ -8,7 +8,8 @@
 Prints a Markdown table: per case and quantity the value at every level, the observed
 order, the Richardson value, the GCI of the finest level and the verdict, then the gap
 and CFL checks at the finest level. ``--png`` draws each quantity against the cell size,
-one line per case, normalised by its Richardson value where there is one.
+one line per case, normalised by its Richardson value (by the finest level's value where
+there is none); the grey band is ±5 %.
 """
 
 from __future__ import annotations
@@ -24,10 +25,10 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from regolith_sim.io.figures import new_figure, save_png  # noqa: E402
+from regolith_sim.study.converge import DEFAULT_QUANTITIES  # noqa: E402
 
 DEFAULT = ("axial", "axial_cfc180", "bending", "bending_cfc180", "penetration", "rebound")
-SCALE = {"N": (1e-3, "kN"), "Nm": (1e-3, "kN m"), "N m": (1e-3, "kN m"), "m": (1e2, "cm"), "m/s": (1.0, "m/s"),
-         "mps": (1.0, "m/s")}
+SCALE = {"N": (1e-3, "kN"), "N·m": (1e-3, "kN·m"), "Nm": (1e-3, "kN·m"), "m": (1e2, "cm"), "m/s": (1.0, "m/s")}
 
 
 def _unit(q: dict) -> tuple[float, str]:
@@ -49,7 +50,8 @@ def rows(docs: list[dict], quantities) -> list[dict]:
     out = []
     for d in docs:
         for name in quantities:
-            q = d["quantities"].get(name)
+            label = DEFAULT_QUANTITIES[name][0] if name in DEFAULT_QUANTITIES else name
+            q = d["quantities"].get(label)
             if q is None:
                 continue
             k, unit = _unit(q)
@@ -67,12 +69,12 @@ def rows(docs: list[dict], quantities) -> list[dict]:
 def markdown(rs: list[dict]) -> str:
     if not rs:
         return ""
-    hs = rs[0]["h_m"]
+    hs = rs[0]["h_m"][::-1]  # coarse to fine
     head = ("| case | quantity | " + " | ".join(f"h = {h * 1e3:g} mm" for h in hs)
             + " | order p | Richardson | GCI | gap check | CFL check | verdict |")
     lines = [head, "|" + "---|" * (len(hs) + 8)]
     for r in rs:
-        vals = " | ".join(_fmt(v) for v in r["values"])
+        vals = " | ".join(_fmt(v) for v in r["values"][::-1])
         gap = "–" if r["gap_pct"] is None else f"{r['gap_pct']:+.2f} %"
         cfl = "–" if r["cfl_pct"] is None else f"{r['cfl_pct']:+.2f} %"
         lines.append(f"| {r['case']} | {r['quantity']} [{r['unit']}] | {vals} | {_fmt(r['order'], digits=3)} | "
@@ -88,14 +90,16 @@ def plot(rs: list[dict], quantities, png: Path) -> None:
     axes = list(getattr(axes, "flat", [axes]))
     for ax, q in zip(axes, qs):
         for r in (r for r in rs if r["quantity"] == q):
-            ref = r["richardson"]
+            ref = r["richardson"] or r["values"][0]  # no Richardson value: the finest level's
             h = [x * 1e3 for x in r["h_m"]]
-            y = [None if v is None else (v / ref if ref else v) for v in r["values"]]
+            y = [None if v is None or not ref else v / ref for v in r["values"]]
             ax.plot(h, y, "o-", label=r["case"])
+            ax.set_xticks(h, [f"{x:g}" for x in h])
         ax.set_xscale("log", base=2)
         ax.invert_xaxis()
+        ax.minorticks_off()
         ax.set_xlabel("cell size h [mm]")
-        ax.set_ylabel("value / Richardson value")
+        ax.set_ylabel("value / Richardson value (or finest)")
         ax.set_title(q, fontsize=9)
         ax.axhspan(0.95, 1.05, color="0.9", zorder=0)
         ax.grid(alpha=0.3)
