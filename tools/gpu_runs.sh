@@ -47,7 +47,8 @@
 # stages of the convergence study (regolith converge on the per-footpad patches):
 #   ladder    the refinement ladder paper, fine, finer, finest of the cases in LADDER_CASES
 #             (default 07 09: case numbers of cases/paper), 0.4 s, with the gap and CFL
-#             checks at finest -> OUT_DIR/converge_case_XX/                   (~2.5 min a case)
+#             checks at finest -> OUT_DIR/converge_case_XX/                   (~2.5 min a case);
+#             LADDER_TAU=1 adds case 4 with soil 2 regularised (cases/convergence/case_04_tau10ms.toml)
 #   patchmatrix the 21 cases on the patches (cases/paper_patches) at PATCH_LEVEL (default
 #             finer), the whole second -> OUT_DIR/patches_<level>/            (~4 min at finer)
 #   summary   tar of every summary.csv, summary.json, timeseries.csv and JSON file under OUT_DIR
@@ -120,7 +121,12 @@ case "$stage" in
              run timeout "${LADDER_TIMEOUT:-400}" "${REG[@]}" converge cases/paper/case_$n.toml --terrain lander_patches \
                --levels ${LADDER_LEVELS:-paper,fine,finer,finest} --duration ${LADDER_DURATION:-0.4} --device cuda \
                --out "$out/converge_case_$n" --no-progress || echo "ladder of case $n stopped (exit $?)" >&2
-           done ;;
+           done
+           if [ -n "${LADDER_TAU:-}" ]; then  # soil 2 regularised (relaxation_time 10 ms), docs/localisation.md
+             run timeout "${LADDER_TIMEOUT:-400}" "${REG[@]}" converge cases/convergence/case_04_tau10ms.toml \
+               --levels ${LADDER_LEVELS:-paper,fine,finer,finest} --duration ${LADDER_DURATION:-0.4} --device cuda \
+               --out "$out/converge_case_04_tau10ms" --no-progress || echo "ladder of case 4 (tau) stopped (exit $?)" >&2
+           fi ;;
   patchmatrix) lev=${PATCH_LEVEL:-finer}
            run timeout "${PATCH_TIMEOUT:-540}" "${REG[@]}" matrix cases/paper_patches --out "$out/patches_$lev" --resolution "$lev" \
              --device cuda --frame-rate 0 --no-progress || echo "matrix stopped (exit $?): repeat the stage for the rest" >&2 ;;
