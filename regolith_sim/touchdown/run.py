@@ -90,6 +90,12 @@ def headline(summary: dict[str, Any]) -> str:
     compression 21.8 kN (leg 1), ...``."""
     legs = summary.get("legs") or []
     status = summary.get("status", "complete")
+    if not legs and summary.get("mode") == "impact":
+        pen, force = summary.get("max_penetration_m"), summary.get("peak_force_N")
+        parts = [f"max penetration {pen * 1e3:.3g} mm" if isinstance(pen, (int, float)) else None,
+                 f"peak soil force {force:.4g} N" if isinstance(force, (int, float)) else None]
+        tail = "; " + ", ".join(p for p in parts if p) if any(parts) else ""
+        return f"{summary.get('case', '?')} (impact): {status}{tail}"
     if not legs:  # a drop test
         return f"{summary.get('case') or summary.get('name') or '?'} ({summary.get('mode', 'drop test')}): {status}"
 

@@ -19,7 +19,7 @@ from regolith_sim.config.loader import load_kind
 from regolith_sim.config.matrix import dumps_toml
 from regolith_sim.io.timeseries import read_timeseries_csv
 from regolith_sim.touchdown.impact import COLUMNS, build_impact, impact_metrics, run_impact, step_impact
-from regolith_sim.touchdown.run import run_case_file
+from regolith_sim.touchdown.run import headline, run_case_file
 
 wp.config.quiet = True
 G = 1.62
@@ -257,3 +257,10 @@ def test_every_shape_is_placed_with_its_lowest_point_at_the_gap(imp):
     t = rec.t
     assert rec.penetration == pytest.approx(-0.03 + s.release_speed * t + 0.5 * G * t**2, abs=2e-6)
     assert s.shape.kind == {"disc": "flat_disc", "footpad": "sphere_segment"}.get(imp["shape"], imp["shape"])
+
+
+def test_headline_of_an_impact_names_penetration_and_peak_force():
+    line = headline({"case": "sd5", "mode": "impact", "status": "complete", "max_penetration_m": 0.0123,
+                     "peak_force_N": 4.567})
+    assert line == "sd5 (impact): complete; max penetration 12.3 mm, peak soil force 4.567 N"
+    assert headline({"case": "sd5", "mode": "impact"}) == "sd5 (impact): complete"
