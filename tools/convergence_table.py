@@ -5,7 +5,7 @@
         [--quantities axial,axial_cfc180,bending,bending_cfc180,penetration,rebound] \
         [--png docs/img/convergence_cases.png] [--csv docs/results/convergence_cases.csv]
 
-Prints a Markdown table: per case and quantity the value at every level, the observed
+Prints a Markdown table per case: per quantity the value at every level, the observed
 order, the Richardson value, the GCI of the finest level and the verdict, then the gap
 and CFL checks at the finest level. ``--png`` draws each quantity against the cell size,
 one line per case, normalised by its Richardson value (by the finest level's value where
@@ -119,7 +119,8 @@ def main(argv=None) -> int:
     qs = [q.strip() for q in a.quantities.split(",") if q.strip()]
     docs = [load(f) for f in a.folders]
     rs = rows(docs, qs)
-    print(markdown(rs))
+    for d in docs:  # one table a case: the cases' ladders may have different levels
+        print(markdown([r for r in rs if r["case"] == d["case"]]))
     if a.csv:
         a.csv.parent.mkdir(parents=True, exist_ok=True)
         with a.csv.open("w", newline="") as fh:
