@@ -94,10 +94,11 @@ def plot(rs: list[dict], quantities, png: Path) -> None:
             h = [x * 1e3 for x in r["h_m"]]
             y = [None if v is None or not ref else v / ref for v in r["values"]]
             ax.plot(h, y, "o-", label=r["case"])
-            ax.set_xticks(h, [f"{x:g}" for x in h])
         ax.set_xscale("log", base=2)
-        ax.invert_xaxis()
+        ticks = sorted({x * 1e3 for r in rs if r["quantity"] == q for x in r["h_m"]})
+        ax.set_xticks(ticks, [f"{x:g}" for x in ticks])
         ax.minorticks_off()
+        ax.invert_xaxis()
         ax.set_xlabel("cell size h [mm]")
         ax.set_ylabel("value / Richardson value (or finest)")
         ax.set_title(q, fontsize=9)
