@@ -126,12 +126,12 @@ def main(argv=None) -> int:
         a.csv.parent.mkdir(parents=True, exist_ok=True)
         with a.csv.open("w", newline="") as fh:
             w = csv.writer(fh)
-            levels = [f"h{h * 1e3:g}mm" for h in rs[0]["h_m"]] if rs else []
-            w.writerow(["case", "quantity", "unit", *levels, "order", "richardson", "gci_pct", "gap_check_pct",
-                        "cfl_check_pct", "verdict"])
-            for r in rs:
-                w.writerow([r["case"], r["quantity"], r["unit"], *r["values"], r["order"], r["richardson"],
-                            r["gci_pct"], r["gap_pct"], r["cfl_pct"], r["verdict"]])
+            w.writerow(["case", "quantity", "unit", "cell_sizes_mm", "values", "order", "richardson", "gci_pct",
+                        "gap_check_pct", "cfl_check_pct", "verdict"])
+            for r in rs:  # cell sizes and values finest first, ';'-separated (the ladders differ in levels)
+                w.writerow([r["case"], r["quantity"], r["unit"], ";".join(f"{h * 1e3:g}" for h in r["h_m"]),
+                            ";".join("" if v is None else f"{v:.6g}" for v in r["values"]), r["order"],
+                            r["richardson"], r["gci_pct"], r["gap_pct"], r["cfl_pct"], r["verdict"]])
     if a.png:
         plot(rs, qs, a.png)
     return 0
