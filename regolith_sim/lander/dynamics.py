@@ -131,7 +131,8 @@ def advance_kernel(par: LanderParams, st: StateArrays, out: OutputArrays, acc: M
 
 
 @wp.kernel
-def _set_control_kernel(control: wp.array(dtype=StepControl), n_sub: int, dt: float):
+def set_step_control(control: wp.array(dtype=StepControl), n_sub: int, dt: float):
+    """Write the sub-step count and sub-step (s) of the next advance into ``control[0]``."""
     c = StepControl()
     c.n_sub = n_sub
     c.dt = dt
@@ -352,7 +353,7 @@ class LanderIntegrator:
             view = self.control.numpy()  # shares the array's memory on the CPU
             self._control_n, self._control_dt = view["n_sub"], view["dt"]
         else:
-            self._set_control_cmd = wp.launch(_set_control_kernel, dim=1, device=d, record_cmd=True,
+            self._set_control_cmd = wp.launch(set_step_control, dim=1, device=d, record_cmd=True,
                                               inputs=[self.control, 0, 0.0])
         self._loads: dict = {}  # PadLoads per array triple, see pad_loads
         self._zero_loads = self.pad_loads(self._zero_ext)

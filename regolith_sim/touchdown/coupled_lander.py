@@ -26,8 +26,7 @@ from typing import Sequence
 import numpy as np
 import warp as wp
 
-from regolith_sim.lander.dynamics import MAX_LEGS
-from regolith_sim.lander.layout import StepControl
+from regolith_sim.lander.dynamics import MAX_LEGS, set_step_control
 
 __all__ = ["CoupledLander", "PadGroup", "LANDER_PATHS"]
 
@@ -48,14 +47,6 @@ def _gather_group_kernel(node: wp.array(dtype=wp.vec3), legs: wp.array(dtype=wp.
     """Pad node of leg ``legs[k]`` minus ``offset`` (the block frame's origin)."""
     k = wp.tid()
     out[k] = node[2 * (base + legs[k]) + 1] - offset
-
-
-@wp.kernel
-def _set_control_kernel(control: wp.array(dtype=StepControl), n_sub: int, dt: float):
-    c = StepControl()
-    c.n_sub = n_sub
-    c.dt = dt
-    control[0] = c
 
 
 def substeps_for(dt: float, substep: float) -> int:
@@ -200,7 +191,7 @@ class CoupledLander:
         integrator's :meth:`advance` (its clock included)."""
         n_sub = substeps_for(dt, self.integrator.substep)
         if self.path == "device":
-            wp.launch(_set_control_kernel, dim=1, device=self.lander_device,
+            wp.launch(set_step_control, dim=1, device=self.lander_device,
                       inputs=[self.integrator.control, int(n_sub), float(dt / n_sub)])
             self.integrator.launch(self.state, self._loads)
         else:
