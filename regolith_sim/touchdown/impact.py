@@ -65,7 +65,7 @@ from regolith_sim.mpm import MPMSolver, SolverConfig
 
 from .errors import SimulationError
 from .preflight import check_output_dir
-from .soil_block import build_soil_block, settle_block
+from .soil_block import build_soil_block, settle_block, symmetry_axis
 
 __all__ = ["COLUMNS", "FLUSH_STEPS", "SYMMETRY_FACTOR", "ImpactBody", "ImpactSetup", "ImpactRecord",
            "impactor_shape", "build_impact", "step_impact", "impact_metrics", "run_impact"]
@@ -226,13 +226,7 @@ def build_impact(cfg: ImpactCaseConfig, resolution: str | None = None, cell_size
         state, info["settle_result"] = settle_block(solver, state, info)
     if model.has_absorbing:
         solver.capture_boundary_reactions(state)
-    lo, hi = info["soil_lower"], info["soil_upper"]
-    if sym == "quarter":
-        axis_xy = (float(lo[0]), float(lo[1]))
-    elif sym == "half":
-        axis_xy = (0.5 * float(lo[0] + hi[0]), float(lo[1]))
-    else:
-        axis_xy = (0.5 * float(lo[0] + hi[0]), 0.5 * float(lo[1] + hi[1]))
+    axis_xy = symmetry_axis(info, sym)
     zs = float(info["surface_z"])
     mass = cfg.mass
     body = ImpactBody([axis_xy[0], axis_xy[1], zs + gap + shape.reach], mass / fac, gravity=model.gravity_np,

@@ -33,6 +33,7 @@ __all__ = [
     "soil_material",
     "block_boundaries",
     "build_soil_block",
+    "symmetry_axis",
     "settle_defaults",
     "settle_block",
 ]
@@ -227,3 +228,15 @@ def settle_block(solver: Any, state: Any, info: dict[str, Any], dt: float | None
         return state, None
     return geostatic.settle(solver, state, st["duration"], st["damping"], dt=dt, progress=progress,
                             cfl=st.get("cfl"), bulk_viscosity=bool(st.get("bulk_viscosity", True)))
+
+
+def symmetry_axis(info: dict[str, Any], symmetry: str) -> tuple[float, float]:
+    """The (x, y) of the vertical axis a block modelled with ``symmetry`` ("quarter": the
+    block's lower corner; "half": the middle of its lower y face; else its centre) is
+    centred on, m, from the ``soil_lower``/``soil_upper`` of :func:`build_soil_block`'s info."""
+    lo, hi = info["soil_lower"], info["soil_upper"]
+    if symmetry == "quarter":
+        return float(lo[0]), float(lo[1])
+    if symmetry == "half":
+        return 0.5 * float(lo[0] + hi[0]), float(lo[1])
+    return 0.5 * float(lo[0] + hi[0]), 0.5 * float(lo[1] + hi[1])

@@ -28,7 +28,7 @@ from regolith_sim.coupling.footpad_grid import FootpadGridContact, disc_geom
 from regolith_sim.coupling.free_pad import FreePad
 from regolith_sim.mpm import MPMSolver, SolverConfig
 from regolith_sim.touchdown.errors import SimulationError
-from regolith_sim.touchdown.soil_block import build_soil_block, settle_block
+from regolith_sim.touchdown.soil_block import build_soil_block, settle_block, symmetry_axis
 
 __all__ = ["soil_box", "bearing_capacity", "BearingCapacity", "run_punch", "PUNCH_DIAMETER"]
 
@@ -75,13 +75,7 @@ def soil_box(soil: Any, size: tuple[float, float], depth: float, cell_size: floa
     info["settle_result"] = None
     if settle:
         state, info["settle_result"] = settle_block(solver, state, info)
-    lo, hi = info["soil_lower"], info["soil_upper"]
-    if symmetry == "quarter":
-        axis_xy = (float(lo[0]), float(lo[1]))
-    elif symmetry == "half":
-        axis_xy = (0.5 * float(lo[0] + hi[0]), float(lo[1]))
-    else:
-        axis_xy = (0.5 * float(lo[0] + hi[0]), 0.5 * float(lo[1] + hi[1]))
+    axis_xy = symmetry_axis(info, symmetry)
     info["axis_xy"] = axis_xy
     info["symmetry_factor"] = _SYMMETRY[symmetry]
     info["terrain"] = terrain
