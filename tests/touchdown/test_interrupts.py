@@ -84,6 +84,7 @@ def _check_interrupted(out: Path, rc: int, err: str, sig: int, mpm: bool) -> flo
 def test_sigint_in_process_stops_a_rigid_run_at_the_end_of_an_interval(tmp_path, monkeypatch):
     case = rigid_case(tmp_path, duration=1.0)
     out = tmp_path / "out"
+    before = signal.getsignal(signal.SIGINT)  # Python's default, or SIG_IGN under nohup / a background job
     advance, calls = rigid_mod.LanderIntegrator.advance, [0]
 
     def advance_then_signal(self, *args, **kwargs):  # SIGINT inside the 60th output interval (t = 0.3 s)
@@ -103,7 +104,7 @@ def test_sigint_in_process_stops_a_rigid_run_at_the_end_of_an_interval(tmp_path,
     # every row up to the time reached, at the case's 200 rows/s
     assert exc.time_s == pytest.approx(0.3, abs=1e-9)  # the end of the interval the signal came in
     assert rows.size == round(exc.time_s * 200) + 1 and np.allclose(np.diff(rows), 1 / 200)
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler   # the handler is given back
+    assert signal.getsignal(signal.SIGINT) is before   # the caller's handler is given back
 
 
 def test_resume_without_a_checkpoint_says_so_and_stops(tmp_path):
