@@ -171,15 +171,25 @@ def _read_grid(path: Path, field: str, source: str | None) -> tuple[np.ndarray, 
     try:
         import rasterio  # optional extra: only GeoTIFF maps need it
     except ImportError:
-        raise _err(f"{path.name}: a GeoTIFF needs the optional package rasterio (allowed: pip install rasterio, "
+        raise _err(f"{path.name}: a GeoTIFF needs the optional package rasterio (allowed: pip install \"regolith_sim[geotiff]\", "
                    f"or a .npy/.csv map)", field, source) from None
     try:
         with rasterio.open(path) as ds:
             a = ds.read(1, masked=True).astype(np.float64).filled(np.nan)
             t = ds.transform
-            return a[::-1, :].copy(), (abs(float(t.a)), abs(float(t.e)))  # rows north -> south: flipped
+            crs = ds.crs
     except Exception as exc:  # noqa: BLE001 - any reader failure is a bad file
         raise _err(f"cannot read {path.name}: {exc} (allowed: a single-band GeoTIFF)", field, source) from None
+    if abs(float(t.b)) > 0.0 or abs(float(t.d)) > 0.0:
+        raise _err(f"{path.name}: a rotated or sheared grid (allowed: a north-up GeoTIFF; warp it first)",
+                   field, source)
+    spacing = (abs(float(t.a)), abs(float(t.e)))
+    if crs is not None and crs.is_geographic:
+        spacing = None  # degrees: the terrain's spacing (m) must be given
+    elif crs is not None and crs.linear_units_factor[1] != 1.0:
+        f = float(crs.linear_units_factor[1])  # m per unit of the projection (US survey foot: 0.3048006)
+        spacing = (spacing[0] * f, spacing[1] * f)
+    return a[::-1, :].copy(), spacing  # rows north -> south: flipped
 
 
 def load_height_map(topo: Topography, source: str | None = None,
@@ -192,13 +202,17 @@ def load_height_map(topo: Topography, source: str | None = None,
                    f"{prefix}.file", source)
     bad = ~np.isfinite(a)
     if bad.any():
-        r, c = np.argwhere(bad)[0]
+        r, c = np.argwhere(bad[::-1] if tif_spacing is not None or path.suffix.lower() in (".tif", ".tiff")
+                           else bad)[0]  # a GeoTIFF's own row (north first)
         raise _err(f"{path.name}: {int(bad.sum())} NaN or infinite heights, the first at row {r}, column {c} "
                    f"(allowed: finite heights; fill the holes of the map)", f"{prefix}.file", source)
     if a.size > MAX_GRID_NODES:
         raise _err(f"{path.name}: {a.size:,} heights (allowed: at most {MAX_GRID_NODES:,}; resample the map)",
                    f"{prefix}.file", source)
     sp = topo.grid_spacing() or tif_spacing
+    if sp is None:
+        raise _err(f"{path.name}: a GeoTIFF in geographic coordinates (degrees) (allowed: a projected GeoTIFF, "
+                   f"or the node spacing in m as topography.spacing)", f"{prefix}.spacing", source)
     spacing = np.array(sp, dtype=np.float64)
     heights = a.T * topo.length_factor + topo.z_offset  # (cols, rows) = (nx, ny)
     nx, ny = heights.shape
