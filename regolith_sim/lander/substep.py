@@ -211,9 +211,13 @@ def strut_update(st: StateArrays, out: OutputArrays, acc: MeanArrays, m: int, f:
 def axial_member(par: LanderParams, st: StateArrays, out: OutputArrays, acc: MeanArrays, m: int, x1: wp.vec3,
                  v1: wp.vec3, x2: wp.vec3, v2: wp.vec3, integrate: bool, last: bool, dt: float, led: Ledger,
                  sums: SubstepSums):
-    """Member m from x1 to x2 with an axial law (no lateral load). Returns
-    ``(e, F, s, ledger, sums)``: unit vector x1 -> x2, force (N, compression pushes node 2
-    along +e), stroke (m)."""
+    """Member m from x1 to x2 with an axial law. Returns ``(e, F, s, ledger, sums)``: unit
+    vector x1 -> x2, force (N, compression pushes node 2 along +e), stroke (m).
+
+    A pin-jointed two-force member carries no force across its axis, so its law gets
+    ``f_lat = 0``: the upper leg, the secondaries and the primary strut A-P of a leg whose
+    secondaries meet it at the pad (the pad's force across the primary's axis goes into the
+    secondaries at the joint, the primary's bearings carry none of it)."""
     sp = par.struts[m]
     d = x2 - x1
     l = wp.length(d)
@@ -242,8 +246,10 @@ def primary_member(par: LanderParams, st: StateArrays, out: OutputArrays, acc: M
                    led: Ledger, sums: SubstepSums, lf: LegForces):
     """Primary strut K-P of a leg with a knee: axial law along the axis e (A -> K, length
     l_up) plus the lateral (bending) spring ``k_b`` and its structural damping. The lateral
-    force on the pad, ``|b|`` (N), is handed to the strut law (bearing friction of a
-    telescopic strut). Returns ``(F, ledger, sums, leg forces)``."""
+    force of the strut on the pad at this sub-step, ``|b|`` (N, elastic and damping part),
+    is handed to the strut law as the force across its axis at the axle (the pad pivot):
+    the bearing friction of a telescopic strut, part of ``F - F_spring`` and so of the
+    damping work. Returns ``(F, ledger, sums, leg forces)``."""
     sp = par.struts[m]
     r = n.P - n.K
     re = wp.dot(r, e)

@@ -274,3 +274,81 @@ def test_oleo_primary_struts_on_a_four_legged_lander():
         bad["leg"] = dict(d["leg"])
         bad["leg"]["primary"] = {"law": "oleo"}
         parse_lander(bad, source="x.toml")
+
+
+def _oleo_lander_run(mu_kinetic, horizontal_speed, knee_to_pad=0.0, vertical_primary=False, duration=0.3):
+    """lunar_480kg_oleo (3.5 m/s down, ``horizontal_speed`` downhill on flat rigid ground,
+    friction 0.4) with the bearings' ``mu_kinetic`` (``mu_static = 1.5 mu_kinetic``); with
+    ``knee_to_pad`` > 0 the secondaries meet the primary at a knee above the pad (the
+    cylinder's lower bearing at the knee: ``axle_lever = knee_to_pad``); ``vertical_primary``
+    puts the upper hard point above the pad (a vertical primary axis)."""
+    from regolith_sim.config.base import read_toml
+    from regolith_sim.config.case import parse_case
+    from regolith_sim.config.lander import parse_lander
+
+    d = read_toml(ROOT / "cases" / "landers" / "lunar_480kg_oleo.toml")
+    d["leg"]["primary"]["oleo"].update(mu_static=1.5 * mu_kinetic, mu_kinetic=mu_kinetic)
+    if knee_to_pad > 0.0:
+        d["leg"].update(knee_to_pad=knee_to_pad, knee_mass=3.0)
+        d["leg"]["upper"] = {"law": "elastic", "outer_diameter": 0.06, "wall": 0.003, "youngs_modulus": 70e9}
+        d["leg"]["primary"]["oleo"]["axle_lever"] = knee_to_pad
+    if vertical_primary:
+        d["leg"]["hard_primary"] = [d["leg"]["pad_pivot"][0], 0.0, d["leg"]["hard_primary"][2]]
+    c = read_toml(EX / "lunar_480kg_stability.toml")
+    c["duration"] = duration
+    c["touchdown"]["horizontal_speed"] = horizontal_speed
+    case = parse_case(c, source=str(EX / "lunar_480kg_stability.toml")).with_lander(
+        parse_lander(d, source="oleo_lander.toml"))
+    s = run_rigid_case(case, progress=False).summary
+    e = s["energy"]
+    assert e["closure_error_rel"] < 1e-3  # measured 2.2e-4 to 5.0e-4
+    primary = [next(m for m in leg["struts"] if m["name"] == "primary") for leg in s["legs"]]
+    return (np.array([m["max_stroke_m"] for m in primary]), np.array([m["absorbed_energy_J"] for m in primary]),
+            e["strut_damping_J"], e)
+
+
+@pytest.mark.slow
+def test_bearing_friction_of_the_primary_strut_in_the_lander():
+    """The primary's bearings load from the strut's bending (a knee above the pad) and not
+    in a two-force primary (secondaries at the pad) or along a vertical axis."""
+    # knee 0.5 m above the pad, 3.5 m/s + 1.8 m/s: the pad's force across the inclined axis
+    # loads the bearings; the friction stiffens the strut (shorter strokes, higher mean force)
+    s0, w0, d0, _ = _oleo_lander_run(0.0, 1.8, knee_to_pad=0.5)
+    s1, w1, d1, _ = _oleo_lander_run(0.1, 1.8, knee_to_pad=0.5)
+    assert np.all(s1 < 0.9 * s0)  # measured 22.8/35.9/64.0/35.9 mm against 29.4/43.3/76.7/43.3 mm
+    assert d1 > d0  # measured 3141.0 J against 3120.5 J (+0.7 %): the struts take most of the energy either way
+    assert w1.sum() / s1.sum() > 1.15 * (w0.sum() / s0.sum())  # primaries' J per m of stroke: measured +22 %
+    # vertical, symmetric touchdown with the same inclined primaries (16 deg from the vertical):
+    # the normal force has a component across the axis, so the bearings still act
+    v0, _, dv0, _ = _oleo_lander_run(0.0, 0.0, knee_to_pad=0.5)
+    v1, _, dv1, _ = _oleo_lander_run(0.1, 0.0, knee_to_pad=0.5)
+    assert np.all(v1 < 0.95 * v0)  # measured 41.5 mm against 45.3 mm, all legs alike
+    assert np.ptp(v1) < 1e-4
+    assert dv1 == pytest.approx(dv0, rel=2e-3)  # measured 2946.4 J against 2947.2 J (energy ends in the struts)
+    # vertical primaries, vertical touchdown: the force across the axis is only the pads'
+    # ground friction (peak 135 N against 14 kN with the inclined axis; knee bending moment
+    # 55 N m against 5970 N m), and the bearing friction's effect shrinks in proportion
+    z0, _, dz0, _ = _oleo_lander_run(0.0, 0.0, knee_to_pad=0.5, vertical_primary=True)
+    z1, _, dz1, _ = _oleo_lander_run(0.1, 0.0, knee_to_pad=0.5, vertical_primary=True)
+    assert np.all(1.0 - z1 / z0 < 0.03 * (1.0 - v1 / v0))  # measured 0.12 % against 8.4 % shorter
+    assert dz1 == pytest.approx(dz0, rel=1e-3)
+    # secondaries at the pad (lunar_480kg_oleo as it is): a two-force primary, the bearing
+    # coefficients have no effect at all
+    p0, _, dp0, _ = _oleo_lander_run(0.0, 1.8)
+    p1, _, dp1, _ = _oleo_lander_run(0.1, 1.8)
+    np.testing.assert_array_equal(p1, p0)  # measured 30.3/50.3/92.2/50.3 mm, 2068.3 J both
+    assert dp1 == dp0
+
+
+def test_oleo_lander_on_mpm_soil_at_coarse_cells(tmp_path):
+    """cases/examples/oleo_lander_mpm.toml at 0.2 m cells (not converged), its first 0.1 s."""
+    from regolith_sim.touchdown.run import run_case_file
+
+    s = run_case_file(EX / "oleo_lander_mpm.toml", tmp_path / "run", resolution="coarse", progress=False,
+                      frame_rate=0.0, duration=0.1)
+    assert s["status"] == "complete" and s["inputs"]["cell_size_m"] == pytest.approx(0.2)
+    e = s["energy"]
+    assert e["closure_error_rel"] < 0.01  # measured 8.8e-5
+    strokes = [leg["max_stroke_m"] for leg in s["legs"]]
+    assert all(0.02 < x < 0.2 for x in strokes)  # measured 59.6 / 69.9 / 51.0 / 69.9 mm (still compressing at 0.1 s)
+    assert e["strut_damping_J"] > 0.2 * e["initial_kinetic_J"]  # measured 917 J of 3180 J
