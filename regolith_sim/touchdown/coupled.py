@@ -449,7 +449,7 @@ def run_coupled_case(case, out_dir: str | Path | None, device: str | None = None
                     "cell_size_m": float(domain.h), "particles": domain.n_particles, "device": dev,
                     "soil_blocks": len(domain.blocks), "cfl": float(domain.cfl)},
             legs=rec.leg_summaries(lstate), max_body_acceleration_g=rec.max_acc_g,
-            energy=rec.energy_budget(lstate), stable=not rec.tipped, tipped=rec.tipped,
+            energy=rec.energy_budget(lstate), stable=rec.stable, tipped=rec.tipped,
             min_stability_margin_m=rec.min_margin if math.isfinite(rec.min_margin) else None,
             final_tilt_deg=rec.final_tilt, wall_time_s=wall, steps=step, simulated_s=t,
             lander_substeps=lander.substeps,

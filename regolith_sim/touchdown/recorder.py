@@ -34,6 +34,11 @@ G0 = 9.80665  # m/s^2, for accelerations in g
 #: allowed sample rates of the load record, Hz (at least 10 kHz: CFC 180 needs 3 kHz, and
 #: a sample must span several lander sub-steps for its mean to stand for the interval)
 SAMPLE_RATE_RANGE = (1.0e4, 2.0e5)
+#: s, the end of a run over which the tilt rate is measured, and the rate (deg/s) under which
+#: a lander that has not tipped counts as stable (faster: see Recorder.tilt_energy_ratio)
+SETTLE_WINDOW_S = 0.1
+SETTLED_TILT_RATE_DEG_S = 2.0
+SETTLED_SPEED_MPS = 0.05  # m/s, the body's speed under which a stable lander is at rest (settled)
 _CHANNELS = ("t_end", "duration", "axial", "bend", "pad_f")
 
 
@@ -207,6 +212,10 @@ class Recorder:
     last_v: np.ndarray | None = None
     last_t: float | None = None
     final_tilt: float = 0.0
+    tilt_history: list = field(default_factory=list)  # (t s, tilt deg) of the last SETTLE_WINDOW_S
+    final_margin: float = math.nan  # m, centre of mass to the edge of the pads' polygon at the last row
+    final_com_height: float = math.nan  # m, centre of mass above the pads' mean height at the last row
+    final_speed: float = 0.0  # m/s, the body's speed at the last row
     rows: int = 0
     interval_means: bool = True  # False: instantaneous values at the row time (aliased vibration)
     record: ForceRecord | None = None  # the legs' load record, drained at every row
@@ -230,6 +239,10 @@ class Recorder:
         R_true = R_st @ quat_to_matrix(q)
         att = frames.euler_zyx(R_true @ self.placement.R_base.T)
         self.final_tilt = frames.tilt_deg(R_true)
+        self.tilt_history.append((float(t), self.final_tilt))
+        self.final_speed = float(np.linalg.norm(v))
+        while self.tilt_history and self.tilt_history[0][0] < t - SETTLE_WINDOW_S:
+            self.tilt_history.pop(0)
         g_true = R_st @ self.placement.gravity
         # body acceleration without gravity: mean over the last output interval
         acc = np.full(3, np.nan)
@@ -247,6 +260,7 @@ class Recorder:
         if self.touched:
             self.rebound_speed = max(self.rebound_speed, float((R_st @ v)[2]))
             m_all = polygon_margin(com_t[:2], pads_t[:, :2])
+            self.final_margin, self.final_com_height = float(m_all), float(com_t[2] - pads_t[:, 2].mean())
             self.min_margin = min(self.min_margin, m_all)
             if m_all < 0.0:
                 self.tipped = True
@@ -376,10 +390,57 @@ class Recorder:
                                    max_pad_force_N=pad[k], filtered=peaks[k]))
         return out
 
+    def final_tilt_rate(self) -> float:
+        """deg/s: the slope of the least-squares line through the tilt of the last
+        ``SETTLE_WINDOW_S`` of rows (> 0: tilting further); 0 with fewer than 3 rows."""
+        if len(self.tilt_history) < 3:
+            return 0.0
+        tt, a = np.array(self.tilt_history).T
+        if tt[-1] - tt[0] <= 0.0:
+            return 0.0
+        return float(np.polyfit(tt - tt[-1], a, 1)[0])
+
+    def tilt_energy_ratio(self) -> float:
+        """The kinetic energy of the final tilting over the energy that tips the lander over
+        the nearest edge of its pads' polygon: ``½ (I + M R²) ω² / (M g (R − H))``, ``ω`` the
+        final tilt rate (rad/s), ``H`` the centre of mass's height above the pads, ``R =
+        sqrt(H² + m²)`` its distance to the edge at margin ``m`` (the rise it needs to pass
+        over the edge), ``I`` the largest principal body inertia (kg m²). Under 1 the lander
+        cannot tip over from its present motion alone; inf before touchdown or without margin."""
+        w = math.radians(max(self.final_tilt_rate(), 0.0))
+        m, h = self.final_margin, self.final_com_height
+        if not (math.isfinite(m) and math.isfinite(h)) or m <= 0.0:
+            return math.inf
+        g = float(np.linalg.norm(self.placement.gravity))
+        mass = self.model.total_mass
+        r = math.hypot(h, m)
+        inertia = float(np.linalg.eigvalsh(np.asarray(self.model.body_inertia, dtype=np.float64)).max())
+        barrier = mass * g * (r - h)
+        return 0.5 * (inertia + mass * r * r) * w * w / barrier if barrier > 0.0 else math.inf
+
+    @property
+    def stable(self) -> bool:
+        """Not tipped, and either not tilting further (``final_tilt_rate() <
+        SETTLED_TILT_RATE_DEG_S``; a lander righting itself counts) or tilting with too little
+        energy to pass over the edge of its pads (:meth:`tilt_energy_ratio` < 1)."""
+        if self.tipped:
+            return False
+        return self.final_tilt_rate() < SETTLED_TILT_RATE_DEG_S or self.tilt_energy_ratio() < 1.0
+
+    @property
+    def settled(self) -> bool:
+        """:attr:`stable` and at rest: the body slower than ``SETTLED_SPEED_MPS`` at the end."""
+        return self.stable and self.final_speed < SETTLED_SPEED_MPS
+
     def summary_extra(self) -> dict[str, Any]:
-        """Keys the recorder adds to ``summary.json``: ``rebound_speed_mps`` and, with a
-        load record, the ``record`` block."""
-        out: dict[str, Any] = {"rebound_speed_mps": self.rebound_speed if self.touched else None}
+        """Keys the recorder adds to ``summary.json``: ``rebound_speed_mps``,
+        ``final_tilt_rate_deg_s``, ``final_tilt_energy_ratio`` (:meth:`tilt_energy_ratio`; inf
+        is written as null), ``final_speed_mps`` and ``settled`` (:attr:`settled`) and, with a load record, the
+        ``record`` block."""
+        out: dict[str, Any] = {"rebound_speed_mps": self.rebound_speed if self.touched else None,
+                               "final_tilt_rate_deg_s": self.final_tilt_rate(),
+                               "final_tilt_energy_ratio": self.tilt_energy_ratio() if not self.tipped else None,
+                               "final_speed_mps": self.final_speed, "settled": self.settled}
         if self.record is not None:
             out["record"] = self.record.info()
         return out

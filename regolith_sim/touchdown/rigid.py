@@ -124,7 +124,7 @@ def run_rigid_case(case: CaseConfig, out_dir: str | Path | None = None, progress
                 "honeycomb": case.honeycomb_active, "normal_law": case.terrain.normal.law,
                 "friction_law": case.terrain.friction.law, **_terrain_inputs(case)},
         legs=rec.leg_summaries(state), max_body_acceleration_g=rec.max_acc_g, energy=rec.energy_budget(state),
-        stable=not rec.tipped, tipped=rec.tipped,
+        stable=rec.stable, tipped=rec.tipped,
         min_stability_margin_m=rec.min_margin if math.isfinite(rec.min_margin) else None,
         final_tilt_deg=rec.final_tilt, wall_time_s=wall, steps=steps, substep_s=integ.substep,
         simulated_s=state.time[0], status="interrupted" if stopped else "complete", **rec.summary_extra())

@@ -86,8 +86,8 @@ def prepare_case(path: str | Path, resolution: str | None = None, frame_rate: fl
 
 def headline(summary: dict[str, Any]) -> str:
     """One line of the run's result: the largest leg loads, penetration, acceleration and
-    the verdict (stable or tipped), e.g. ``case_07 (mpm, coarse): complete; max axial
-    compression 21.8 kN (leg 1), ...``."""
+    the verdict (stable, tipped over, or open while it still tilts fast enough to tip),
+    e.g. ``case_07 (mpm, coarse): complete; max axial compression 21.8 kN (leg 1), ...``."""
     legs = summary.get("legs") or []
     status = summary.get("status", "complete")
     if not legs and summary.get("mode") == "impact":
@@ -109,8 +109,18 @@ def headline(summary: dict[str, Any]) -> str:
     res = (summary.get("inputs") or {}).get("resolution")
     mode = summary.get("mode", "?") + (f", {res}" if res else "")
     t = summary.get("simulated_s")
-    verdict = "TIPPED OVER" if summary.get("tipped") else "stable"
     tilt = summary.get("final_tilt_deg")
+    rate = summary.get("final_tilt_rate_deg_s")
+    speed = summary.get("final_speed_mps")
+    if summary.get("tipped"):
+        verdict = "TIPPED OVER"
+    elif summary.get("stable", True):
+        verdict = "stable"
+        if summary.get("settled") is False and isinstance(speed, (int, float)):
+            verdict += f", still moving at {speed:.2g} m/s at the end"
+    else:
+        verdict = (f"open: still tilting at {rate:.2g} deg/s at the end, enough to tip over (run longer to decide)"
+                   if isinstance(rate, (int, float)) else "open")
     parts = [f"max axial compression {ax / 1e3:.3g} kN (leg {ax_leg})",
              f"max |bending moment| {bm / 1e3:.3g} kN m (leg {bm_leg})",
              f"max penetration {pen * 1e3:.3g} mm (leg {pen_leg})",
