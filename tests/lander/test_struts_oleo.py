@@ -348,7 +348,7 @@ def test_oleo_lander_on_mpm_soil_at_coarse_cells(tmp_path):
                       frame_rate=0.0, duration=0.1)
     assert s["status"] == "complete" and s["inputs"]["cell_size_m"] == pytest.approx(0.2)
     e = s["energy"]
-    assert e["closure_error_rel"] < 0.01  # measured 8.8e-5
+    assert e["closure_error_rel"] < 0.01  # measured 1.4e-4
     strokes = [leg["max_stroke_m"] for leg in s["legs"]]
-    assert all(0.02 < x < 0.2 for x in strokes)  # measured 59.6 / 69.9 / 51.0 / 69.9 mm (still compressing at 0.1 s)
-    assert e["strut_damping_J"] > 0.2 * e["initial_kinetic_J"]  # measured 917 J of 3180 J
+    assert all(0.04 < x < 0.12 for x in strokes)  # measured 69.9 / 78.1 / 84.7 / 78.1 mm (soil 3, still compressing)
+    assert e["strut_damping_J"] > 0.4 * e["initial_kinetic_J"]  # measured 1563 J of 3180 J
