@@ -24,7 +24,13 @@ Keys (lengths in m unless ``units`` says otherwise for the numbers *inside* a fi
     # file = "rock.stl"; units = "m"; scale = 1.0; rotation_deg = [0, 0, 0]   (mesh)
     position = [0.9, 0.0]      # m, x and y of its centre (a mesh: of its bounding box)
     embedment = 0.05           # m, its lowest point this far below the ground at position
-    fixed = true
+    fixed = true               # false: a free sphere on rigid ground (below)
+    # density = 2700.0         # kg/m^3 of a free boulder (default 2700, basalt); or
+    # mass = 38.2              # kg (not both)
+
+A free boulder (``fixed = false``, rigid-ground cases only) is a solid sphere resting on
+the ground (``embedment = 0``) that the footpads push and that rolls and slides on the
+ground under gravity; its mass is ``mass`` or ``density`` times its volume.
 
 A map's rows run along +y, its columns along +x: ``heights[row, col]`` is the ground
 height at ``x = origin[0] + col dx``, ``y = origin[1] + row dy`` (a GeoTIFF's rows run
@@ -43,10 +49,19 @@ from pydantic import Field, field_validator, model_validator
 
 from .base import StrictModel
 
-__all__ = ["UNIT_FACTORS", "Topography", "Boulder", "resolve_file"]
+__all__ = ["UNIT_FACTORS", "Topography", "Boulder", "resolve_file", "DEFAULT_BOULDER_DENSITY", "DENSITY_RANGE",
+           "MASS_RANGE"]
 
 #: file units and their length in m
 UNIT_FACTORS: dict[str, float] = {"m": 1.0, "cm": 0.01, "mm": 0.001, "km": 1000.0}
+
+#: kg/m^3, density of a free boulder without ``density`` or ``mass``: basalt (2700-3000;
+#: lunar mare basalt rock ~3000, vesicular pieces less), rounded down to the common 2700
+DEFAULT_BOULDER_DENSITY = 2700.0
+#: kg/m^3, allowed density of a free boulder (pumice to iron-rich rock, with margin)
+DENSITY_RANGE = (100.0, 20000.0)
+#: kg, allowed mass of a free boulder
+MASS_RANGE = (1.0e-3, 1.0e8)
 
 MAP_SUFFIXES = (".npy", ".csv", ".txt", ".tif", ".tiff")
 MESH_SUFFIXES = (".obj", ".stl", ".ply")
@@ -137,7 +152,9 @@ class Boulder(StrictModel):
                                                                                   "mesh (z, y, x axes)")
     position: tuple[float, float] = Field(description="m, x, y of its centre (a mesh: its bounding box's)")
     embedment: float = Field(0.0, ge=0.0, le=50.0, description="m, depth of its lowest point below the ground")
-    fixed: bool = Field(True, description="held in place (free boulders: not available yet)")
+    fixed: bool = Field(True, description="held in place; false: a free sphere on rigid ground")
+    density: float | None = Field(None, description="kg/m^3, of a free boulder (default 2700)")
+    mass: float | None = Field(None, description="kg, of a free boulder (instead of density)")
 
     @field_validator("position")
     @classmethod
@@ -150,8 +167,7 @@ class Boulder(StrictModel):
 
     @model_validator(mode="after")
     def _consistent(self) -> "Boulder":
-        if not self.fixed:
-            raise ValueError("fixed: free boulders are not available yet (allowed: true)")
+        self._check_free()
         if self.shape == "sphere":
             if self.diameter is None:
                 raise ValueError("diameter: a sphere needs its diameter (allowed: 0 < diameter <= 50 m)")
@@ -170,9 +186,42 @@ class Boulder(StrictModel):
                 raise ValueError("diameter: applies to a sphere (allowed: units/scale for a mesh)")
         return self
 
+    def _check_free(self) -> None:
+        if self.fixed:
+            for name in ("density", "mass"):
+                if getattr(self, name) is not None:
+                    raise ValueError(f"{name}: applies to a free boulder (allowed: fixed = false with {name}, "
+                                     f"or no {name})")
+            return
+        if self.shape != "sphere":
+            raise ValueError("fixed: a free boulder must be a sphere (allowed: fixed = true for shape = \"mesh\", "
+                             "or shape = \"sphere\")")
+        if self.embedment != 0.0:
+            raise ValueError(f"embedment: {self.embedment} m; a free boulder rests on the ground (allowed: "
+                             f"embedment = 0 with fixed = false)")
+        if self.density is not None and self.mass is not None:
+            raise ValueError("mass: a free boulder takes density or mass, not both (allowed: one of them)")
+        if self.density is not None:
+            lo, hi = DENSITY_RANGE
+            if not (math.isfinite(self.density) and lo <= self.density <= hi):
+                raise ValueError(f"density: {self.density} kg/m^3 is out of range (allowed: {lo:g} <= density "
+                                 f"<= {hi:g} kg/m^3)")
+        if self.mass is not None:
+            lo, hi = MASS_RANGE
+            if not (math.isfinite(self.mass) and lo <= self.mass <= hi):
+                raise ValueError(f"mass: {self.mass} kg is out of range (allowed: {lo:g} <= mass <= {hi:g} kg)")
+
     @property
     def length_factor(self) -> float:
         return UNIT_FACTORS[self.units] * self.scale
+
+    def free_mass(self) -> float:
+        """kg, mass of a free sphere: ``mass``, or ``density`` (default
+        :data:`DEFAULT_BOULDER_DENSITY`) times its volume."""
+        if self.mass is not None:
+            return float(self.mass)
+        rho = DEFAULT_BOULDER_DENSITY if self.density is None else float(self.density)
+        return rho * math.pi * float(self.diameter) ** 3 / 6.0
 
 
 def resolve_file(name: str, base_dir: str | Path | None) -> str:

@@ -25,6 +25,12 @@ signed-distance field sampled on a grid in the frame (trilinear; the normal is t
 normalised gradient of the interpolant; beyond the sampled box the distance to the box is
 added, an upper bound).
 
+**Free spheres** (:class:`FreeSphere`, ``n_free`` of them, at most
+:data:`MAX_FREE_BODIES`): loose boulders that the lander kernel moves. The surface holds
+only their constants (radius, mass, inertia, start centre); their positions and velocities
+are per-lander state of the kernel (:mod:`regolith_sim.lander.free_body`), so they are no
+part of :func:`surface_distance` — they rest on the surface like the pads do.
+
 **Union.** The distance of the surface is the smallest of the ground's and the bodies';
 the normal is the one of the nearest part. With ``ground_solid = 0`` (the coupled mode)
 the ground exerts no force: the bodies alone push, and the union is only the reference
@@ -55,8 +61,8 @@ from .normal import NormalParams, normal_force
 
 __all__ = [
     "SURFACE_PLANE", "SURFACE_FIELD", "GROUND_NONE", "GROUND_PLANE", "GROUND_HEIGHTS",
-    "BODY_SPHERE", "BODY_SDF",
-    "SurfaceBody", "SurfaceParams", "BodySpec",
+    "BODY_SPHERE", "BODY_SDF", "MAX_FREE_BODIES",
+    "SurfaceBody", "FreeSphere", "SurfaceParams", "BodySpec", "FreeSphereSpec",
     "surface_distance", "heightfield_distance", "body_distance", "bodies_distance",
     "make_surface_params", "plane_surface", "catmull_rom", "sample_mesh_heights", "sample_mesh_sdf",
     "evaluate_surface", "advance_spheres",
@@ -71,6 +77,7 @@ BODY_SPHERE = 0
 BODY_SDF = 1
 
 FAR = 1.0e30  # m, the distance of no surface
+MAX_FREE_BODIES = 8  # free spheres of a surface (per lander of a batch, each its own state)
 
 
 @wp.struct
@@ -90,6 +97,17 @@ class SurfaceBody:
 
 
 @wp.struct
+class FreeSphere:
+    """Constants of a free solid sphere: ``radius`` m, ``mass`` kg, ``inertia`` kg m^2
+    (``2 m r^2 / 5``), ``centre`` m its start position (the reference of its displacement)."""
+
+    radius: float
+    mass: float
+    inertia: float
+    centre: wp.vec3
+
+
+@wp.struct
 class SurfaceParams:
     """The rigid ground of the lander kernel (see the module text)."""
 
@@ -105,6 +123,8 @@ class SurfaceParams:
     n_bodies: int
     bodies: wp.array(dtype=SurfaceBody)  # (max(n_bodies, 1),)
     sdf: wp.array(dtype=float)  # m, sampled distances of the SDF bodies, flat
+    n_free: int  # free spheres (0..MAX_FREE_BODIES), not part of the distance
+    free: wp.array(dtype=FreeSphere)  # (max(n_free, 1),)
 
 
 # ----------------------------------------------------------------------------- device
@@ -273,6 +293,15 @@ class BodySpec:
     cell: float = 0.0
 
 
+@dataclass
+class FreeSphereSpec:
+    """A free solid sphere on the host: start ``centre`` (3,) m, ``radius`` m, ``mass`` kg."""
+
+    centre: np.ndarray
+    radius: float
+    mass: float
+
+
 def catmull_rom(heights: np.ndarray, origin: Sequence[float], spacing: Sequence[float], x: Any,
                 y: Any) -> np.ndarray:
     """The device's bicubic height (m) of the grid ``heights`` (nx, ny) at (x, y) on the
@@ -319,13 +348,14 @@ def _body_struct(b: BodySpec, offset: int) -> SurfaceBody:
 def make_surface_params(heights: np.ndarray | None = None, origin: Sequence[float] = (0.0, 0.0),
                         spacing: Sequence[float] = (1.0, 1.0), bodies: Sequence[BodySpec] = (),
                         ground: str = "heights", plane_z: float = 0.0, solid_ground: bool = True,
-                        device: Any = None) -> SurfaceParams:
+                        device: Any = None, free: Sequence[FreeSphereSpec] = ()) -> SurfaceParams:
     """A ``SURFACE_FIELD`` surface on ``device``: ``ground`` ``"heights"`` (the grid
     ``heights`` (nx, ny) m, nx, ny >= 2, node (0, 0) at ``origin`` (m), spacing (m)),
     ``"plane"`` (``z = plane_z``) or ``"none"``; plus ``bodies``. ``solid_ground=False``:
     only the bodies push, the ground is where the lander kernel measures the pads'
-    penetration from (the coupled mode, where the soil carries the pads). ``ValueError``
-    for bad values."""
+    penetration from (the coupled mode, where the soil carries the pads). ``free``: at
+    most :data:`MAX_FREE_BODIES` free spheres (their constants; the lander kernel moves
+    them). ``ValueError`` for bad values."""
     d = wp.get_device(device)
     sf = SurfaceParams()
     sf.kind = SURFACE_FIELD
@@ -364,6 +394,23 @@ def make_surface_params(heights: np.ndarray | None = None, origin: Sequence[floa
         structs = [_body_struct(BodySpec(BODY_SPHERE, np.zeros(3), 0.0), 0)]
     sf.bodies = wp.array(structs, dtype=SurfaceBody, device=d)
     sf.sdf = wp.array(np.concatenate(parts) if parts else np.zeros(1, np.float32), dtype=float, device=d)
+    if len(free) > MAX_FREE_BODIES:
+        raise ValueError(f"make_surface_params.free: {len(free)} free spheres (allowed: at most {MAX_FREE_BODIES})")
+    fs = []
+    for b in free:
+        r, m = float(b.radius), float(b.mass)
+        if not (r > 0.0 and m > 0.0 and math.isfinite(r) and math.isfinite(m)):
+            raise ValueError(f"make_surface_params.free: radius {r} m, mass {m} kg (allowed: > 0)")
+        f = FreeSphere()
+        f.radius, f.mass, f.inertia = r, m, 0.4 * m * r * r
+        f.centre = wp.vec3(*[float(c) for c in b.centre])
+        fs.append(f)
+    sf.n_free = len(fs)
+    if not fs:
+        f = FreeSphere()
+        f.radius, f.mass, f.inertia, f.centre = 1.0, 1.0, 1.0, wp.vec3(0.0, 0.0, 0.0)
+        fs = [f]
+    sf.free = wp.array(fs, dtype=FreeSphere, device=d)
     return sf
 
 

@@ -38,7 +38,9 @@ import warp as wp
 from regolith_sim.contact.rigid_ground import GroundParams, make_ground_params
 from regolith_sim.contact.surface import SurfaceParams, plane_surface
 
+from .free_body import free_bodies_substep, free_clear, free_forces_start, free_pad_contact, free_write_back
 from .layout import (
+    MAX_FREE,
     MAX_LEGS,
     N_ENERGY,
     N_MEMBERS,
@@ -92,6 +94,9 @@ def advance_kernel(par: LanderParams, st: StateArrays, out: OutputArrays, acc: M
     dL = wp.vec3(0.0, 0.0, 0.0)
     dq = wp.quat_identity()
     clear_node_increments(st, i, bp.n_legs)
+    sf = par.surface
+    n_free = sf.n_free  # free bodies of the surface (lander.free_body), each lander its own
+    free_clear(sf, st, i)
     led = ledger_zero()  # energy increments of this call
     e_el = float(0.0)
     for step in range(n_sub + 1):
@@ -105,28 +110,47 @@ def advance_kernel(par: LanderParams, st: StateArrays, out: OutputArrays, acc: M
         Iinv_w = R * bp.inertia_inv * wp.transpose(R)
         w = Iinv_w * L
         sums = sums_start(bp.mass * g)
+        if n_free > 0:
+            free_forces_start(sf, st, i, g)
         for k in range(bp.n_legs):
             li = i * MAX_LEGS + k
             lp = par.legs[li]
             nodes = leg_nodes(st, lp, li, x, v, R, w)
             lf, led, sums = member_forces(par, st, out, acc, lp, li, nodes, x, integrate, last, dt, led, sums)
-            delta, nf, nfe, ue, nrm = ground_contact(gp, par.surface, st, lp, li, nodes.P, nodes.vP)
+            delta, nf, nfe, ue, nrm = ground_contact(gp, sf, st, lp, li, nodes.P, nodes.vP)
             sums.elastic = sums.elastic + ue
-            t = pad_trial(gp, st, loads, lp, li, lf.fP, nf, nrm, nodes.vP, g, n_sub, dt)
+            fP = lf.fP
+            f_free = wp.vec3(0.0, 0.0, 0.0)
+            if n_free > 0:  # the free bodies push the pad (and it them)
+                f_free, ue_free, pen_free = free_pad_contact(gp, sf, st, lp.pad_reach, lp.pad_mass, li, i,
+                                                             nodes.P, nodes.vP, dt)
+                sums.elastic = sums.elastic + ue_free
+                fP = fP + f_free
+                delta = wp.max(delta, pen_free)
+            t = pad_trial(gp, st, loads, lp, li, fP, nf, nrm, nodes.vP, g, n_sub, dt)
             out.pad_max_pen[li] = wp.max(out.pad_max_pen[li], delta)
             # leg loads come from the total external force on the pad: rigid ground
-            # (rigid-ground mode) plus the soil force (coupled mode)
+            # (rigid-ground mode) plus the soil force (coupled mode) and the free bodies
             f_ext_pad = t.f_ground + t.f_ext
+            if n_free > 0:
+                f_ext_pad = f_ext_pad + f_free
             bend = leg_loads(par, out, lp, li, R, lf.axis, f_ext_pad, lf.f_primary, delta, last)
             if integrate:
                 led = integrate_nodes(st, out, acc, lp, li, nodes, lf, t, nf, nfe, delta, f_ext_pad, bend, g,
                                       dt, led)
+        if n_free > 0:
+            led, ue_bodies = free_bodies_substep(gp, sf, st, out, i, bp.n_legs, g, integrate, dt, led)
+            sums.elastic = sums.elastic + ue_bodies
         if last:
             e_el = sums.elastic
         if integrate:
             dx, dv, dL, dq = body_substep(bp, sums, v0, L0, Iinv_w, dx, dv, dL, dq, dt)
             sample_close(smp, acc, i, bp.n_legs, dt)
     ke, pe = write_back(par, st, i, x0, v0, L0, q0, dx, dv, dL, dq)
+    if n_free > 0:
+        ke_free, pe_free = free_write_back(sf, st, i, g)
+        ke = ke + ke_free
+        pe = pe + pe_free
     energy_ledger(out, acc, i, ke, pe, e_el, led, n_sub, dt)
 
 
@@ -216,6 +240,24 @@ class LanderState:
     smp_axial: wp.array = None
     smp_bend: wp.array = None
     smp_pad_f: wp.array = None
+    # free bodies of the surface (see regolith_sim.lander.free_body), n MAX_FREE each
+    fb_x: wp.array = None
+    fb_v: wp.array = None
+    fb_w: wp.array = None
+    fb_dx: wp.array = None
+    fb_dv: wp.array = None
+    fb_f: wp.array = None
+    fb_t: wp.array = None
+    fb_contact: wp.array = None
+    fb_vimpact: wp.array = None
+    fb_pad_contact: wp.array = None
+    fb_pad_vimpact: wp.array = None
+    fb_pad_fd: wp.array = None
+    fb_pad_ft: wp.array = None
+    fb_pad_arm: wp.array = None
+    fb_max_disp: wp.array = None
+    fb_max_speed: wp.array = None
+    fb_max_force: wp.array = None
 
     def __setattr__(self, name, value):
         object.__setattr__(self, name, value)
@@ -259,6 +301,18 @@ class LanderState:
         if reset:
             self.reset_means()
         return out
+
+    def free_bodies(self, n_free: int) -> dict[str, np.ndarray]:
+        """The first ``n_free`` free bodies of every lander: ``x``, ``v``, ``w`` (n, n_free,
+        3) m, m/s, rad/s; ``max_disp`` (m), ``max_speed`` (m/s), ``max_force`` (N) (n, n_free)."""
+        n = self.n
+
+        def r(a, shape):
+            return a.numpy().reshape((n, MAX_FREE) + shape)[:, :n_free].astype(np.float64)
+
+        return {"x": r(self.fb_x, (3,)), "v": r(self.fb_v, (3,)), "w": r(self.fb_w, (3,)),
+                "max_disp": r(self.fb_max_disp, ()), "max_speed": r(self.fb_max_speed, ()),
+                "max_force": r(self.fb_max_force, ())}
 
     def reset_means(self) -> None:
         for a in (self.acc_time, self.acc_pad_v, self.acc_pad_f, self.acc_pen, self.acc_axial, self.acc_bend,
@@ -340,10 +394,12 @@ class LanderIntegrator:
         self.strut_params = wp.array(struts, dtype=StrutParams, device=d)
         self.ground_params = wp.array(grounds, dtype=GroundParams, device=d)
         self._grounds = grounds
+        self.surface = surface if surface is not None else plane_surface(d)
+        n_free = int(self.surface.n_free)
+        self._free_masses = self.surface.free.numpy()["mass"][:n_free].astype(np.float64) if n_free else np.zeros(0)
         self.substep = float(substep) if substep else self.stable_substep(safety=safety, v_ref=v_ref)
         self._zero_ext = wp.zeros(self.n * MAX_LEGS, dtype=wp.vec3, device=d)
         self._zero_mass = wp.zeros(self.n * MAX_LEGS, dtype=wp.mat33, device=d)
-        self.surface = surface if surface is not None else plane_surface(d)
         self.params = pack_struct(LanderParams, body=self.body_params, legs=self.leg_params,
                                   struts=self.strut_params, ground=self.ground_params, surface=self.surface)
         # sub-step count and length of the next launch, read by the kernel on the device
@@ -395,6 +451,14 @@ class LanderIntegrator:
                                  (ks["primary"] + kb) * (1.0 / leg.knee_mass + 1.0 / leg.pad_mass))
                 k_body += ks["upper"] + ks["secondary1"] + ks["secondary2"] + (ks["primary"] if leg.knee_at_pad else 0.0)
             omega2 = max(omega2, k_body / m.body_mass)
+            if self._free_masses.size and self.ground_on[i]:
+                # pad against the lightest free body (reduced mass), that body on the ground
+                nrm = gd.normal
+                m_f = float(self._free_masses.min())
+                m_pad = min(leg.pad_mass for leg in m.legs)
+                for m_red, m_e in ((1.0 / (1.0 / m_pad + 1.0 / m_f), m.total_mass), (m_f, m_f)):
+                    delta = ((nrm.exponent + 1.0) * 0.5 * m_e * v_ref**2 / nrm.stiffness) ** (1.0 / (nrm.exponent + 1.0))
+                    omega2 = max(omega2, nrm.exponent * nrm.stiffness * delta ** (nrm.exponent - 1.0) / m_red)
         omega = math.sqrt(max(omega2, 1.0))
         zeta = 0.5 * beta * omega
         return safety * 2.0 / omega * (math.sqrt(1.0 + zeta * zeta) - zeta)
@@ -456,10 +520,41 @@ class LanderIntegrator:
             smp_index=wp.zeros(n, dtype=int, device=d), smp_count=wp.zeros(n, dtype=int, device=d),
             smp_lost=wp.zeros(n, dtype=int, device=d), smp_axial=wp.zeros(nl, dtype=wp.float64, device=d),
             smp_bend=wp.zeros(nl, dtype=wp.vec3d, device=d), smp_pad_f=wp.zeros(nl, dtype=wp.vec3d, device=d),
+            **self._free_body_arrays(),
         )
         self.set_control(0, self.substep)
         self.launch(state)  # diagnostics and energies of the initial state
         return state
+
+    def _free_body_arrays(self) -> dict[str, wp.array]:
+        """The ``fb_*`` arrays of a new state: every lander's free bodies at rest at their
+        start centres (the surface's ``free``, which touch the ground), lowered along
+        gravity by the static penetration of their weight under the lander's normal law,
+        ``(m |g| / K)^(1/n)``."""
+        d = self.device
+        n = self.n
+        nf, npf = n * MAX_FREE, n * MAX_LEGS * MAX_FREE
+        x = np.zeros((n, MAX_FREE, 3), np.float64)
+        k = int(self.surface.n_free)
+        if k:
+            x[:, :k] = self.surface.free.numpy()["centre"][:k].astype(np.float64)
+            for i in range(n):
+                g = self.gravity[i]
+                gn = float(np.linalg.norm(g))
+                if self.ground_on[i] and gn > 0.0:
+                    nrm = self._grounds[i].normal
+                    sink = (self._free_masses * gn / nrm.stiffness) ** (1.0 / nrm.exponent)
+                    x[i, :k] += sink[:, None] * (g / gn)[None, :]
+
+        def z(size, dtype):
+            return wp.zeros(size, dtype=dtype, device=d)
+
+        return dict(fb_x=wp.array(x.reshape(-1, 3).astype(np.float32), dtype=wp.vec3, device=d), fb_v=z(nf, wp.vec3),
+                    fb_w=z(nf, wp.vec3), fb_dx=z(nf, wp.vec3), fb_dv=z(nf, wp.vec3), fb_f=z(nf, wp.vec3),
+                    fb_t=z(nf, wp.vec3), fb_contact=z(nf, int), fb_vimpact=z(nf, float),
+                    fb_pad_contact=z(npf, int), fb_pad_vimpact=z(npf, float), fb_pad_fd=z(npf, wp.vec3),
+                    fb_pad_ft=z(npf, wp.vec3), fb_pad_arm=z(npf, wp.vec3), fb_max_disp=z(nf, float),
+                    fb_max_speed=z(nf, float), fb_max_force=z(nf, float))
 
     # -- stepping ----------------------------------------------------------------------
     def advance(self, state: LanderState, duration: float, n_substeps: int | None = None,

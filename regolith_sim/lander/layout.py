@@ -3,7 +3,9 @@ the lander kernel.
 
 Flat indexing (every per-leg / per-node / per-member array of a batch of ``n`` landers):
 leg ``li = i * MAX_LEGS + k``, node ``2 * li + {0 knee, 1 pad}``, member
-``li * N_MEMBERS + m`` with ``m`` in :data:`MEMBER_UPPER` ... :data:`MEMBER_SECONDARY2`.
+``li * N_MEMBERS + m`` with ``m`` in :data:`MEMBER_UPPER` ... :data:`MEMBER_SECONDARY2`;
+free body ``fi = i * MAX_FREE + b`` (the surface's free spheres, each lander its own copy),
+pad-body pair ``li * MAX_FREE + b``.
 
 The kernel :func:`regolith_sim.lander.dynamics.advance_kernel` takes seven arguments, each a
 struct (or an array of one) whose fields are named like the
@@ -31,21 +33,22 @@ from typing import Any
 import warp as wp
 
 from regolith_sim.contact.rigid_ground import GroundParams
-from regolith_sim.contact.surface import SurfaceParams
+from regolith_sim.contact.surface import MAX_FREE_BODIES, SurfaceParams
 
 from .strut_params import StrutParams
 
 MAX_LEGS = 4
 N_MEMBERS = 4  # upper, primary, secondary1, secondary2
+MAX_FREE = MAX_FREE_BODIES  # free bodies (loose boulders) per lander
 MEMBER_UPPER = 0
 MEMBER_PRIMARY = 1
 MEMBER_SECONDARY1 = 2
 MEMBER_SECONDARY2 = 3
 
 # columns of the energy ledger ``OutputArrays.energy`` (n, N_ENERGY), J
-ENERGY_KINETIC = 0  # present kinetic energy of body and nodes
-ENERGY_GRAVITY = 1  # present gravity potential -m g . x
-ENERGY_ELASTIC = 2  # present elastic energy of the members and the ground contact
+ENERGY_KINETIC = 0  # present kinetic energy of body, nodes and free bodies
+ENERGY_GRAVITY = 1  # present gravity potential -m g . x (free bodies included)
+ENERGY_ELASTIC = 2  # present elastic energy of the members and the contacts
 ENERGY_ABSORBED = 3  # cumulative plastic work of the struts (honeycomb crushing)
 ENERGY_STRUT_DAMPING = 4  # cumulative work of the strut and bending damping
 ENERGY_CONTACT_DAMPING = 5  # cumulative work of the ground contact damping
@@ -102,6 +105,21 @@ class StateArrays:
     strut_pt: wp.array(dtype=float)  # (n MAX_LEGS N_MEMBERS,) m, crushed length in tension
     pad_contact: wp.array(dtype=int)  # (n MAX_LEGS,) 1 while the pad touches the rigid ground
     pad_vimpact: wp.array(dtype=float)  # (n MAX_LEGS,) m/s, normal speed at the last impact
+    # free bodies of the surface (lander.free_body), per lander: fi = i MAX_FREE + b
+    fb_x: wp.array(dtype=wp.vec3)  # (n MAX_FREE,) m, centre
+    fb_v: wp.array(dtype=wp.vec3)  # (n MAX_FREE,) m/s
+    fb_w: wp.array(dtype=wp.vec3)  # (n MAX_FREE,) rad/s, angular velocity
+    fb_dx: wp.array(dtype=wp.vec3)  # (n MAX_FREE,) m, increments within a call (scratch)
+    fb_dv: wp.array(dtype=wp.vec3)  # (n MAX_FREE,) m/s, increments within a call (scratch)
+    fb_f: wp.array(dtype=wp.vec3)  # (n MAX_FREE,) N, force at one sub-step (scratch)
+    fb_t: wp.array(dtype=wp.vec3)  # (n MAX_FREE,) N m, torque about the centre at one sub-step (scratch)
+    fb_contact: wp.array(dtype=int)  # (n MAX_FREE,) 1 while the body touches the ground
+    fb_vimpact: wp.array(dtype=float)  # (n MAX_FREE,) m/s, normal speed at its last impact on the ground
+    fb_pad_contact: wp.array(dtype=int)  # (n MAX_LEGS MAX_FREE,) 1 while pad and body touch
+    fb_pad_vimpact: wp.array(dtype=float)  # (n MAX_LEGS MAX_FREE,) m/s, approach speed at their last impact
+    fb_pad_fd: wp.array(dtype=wp.vec3)  # (n MAX_LEGS MAX_FREE,) N, damping part of the body's force on the pad (scratch)
+    fb_pad_ft: wp.array(dtype=wp.vec3)  # (n MAX_LEGS MAX_FREE,) N, friction part of it (scratch)
+    fb_pad_arm: wp.array(dtype=wp.vec3)  # (n MAX_LEGS MAX_FREE,) m, body centre -> contact point (scratch)
 
 
 # ------------------------------------------------------------------------- outputs
@@ -124,6 +142,9 @@ class OutputArrays:
     leg_max_bend: wp.array(dtype=float)  # N m, largest magnitude
     pad_max_force: wp.array(dtype=float)  # (n MAX_LEGS,) N, largest magnitude of pad_force
     energy: wp.array2d(dtype=float)  # (n, N_ENERGY) J, columns ENERGY_*
+    fb_max_disp: wp.array(dtype=float)  # (n MAX_FREE,) m, largest distance of a free body from its start
+    fb_max_speed: wp.array(dtype=float)  # (n MAX_FREE,) m/s, largest speed of a free body
+    fb_max_force: wp.array(dtype=float)  # (n MAX_FREE,) N, largest total pad force on a free body
 
 
 @wp.struct

@@ -28,13 +28,19 @@ from . import frames
 from .errors import SimulationError
 from .placement import Placement
 
-__all__ = ["G0", "SAMPLE_RATE_RANGE", "Recorder", "ForceRecord", "record_capacity", "write_outputs"]
+__all__ = ["G0", "SAMPLE_RATE_RANGE", "Recorder", "ForceRecord", "record_capacity", "write_outputs",
+           "boulder_columns"]
 
 G0 = 9.80665  # m/s^2, for accelerations in g
 #: allowed sample rates of the load record, Hz (at least 10 kHz: CFC 180 needs 3 kHz, and
 #: a sample must span several lander sub-steps for its mean to stand for the interval)
 SAMPLE_RATE_RANGE = (1.0e4, 2.0e5)
 _CHANNELS = ("t_end", "duration", "axial", "bend", "pad_f")
+
+
+def boulder_columns(n_free: int) -> list[str]:
+    """Time-series columns of ``n_free`` free boulders (true frame): centre (m) and speed (m/s)."""
+    return [f"boulder{j}_{c}" for j in range(1, n_free + 1) for c in ("x_m", "y_m", "z_m", "speed_mps")]
 
 
 def record_capacity(sample_rate: float, window: float) -> int:
@@ -214,10 +220,14 @@ class Recorder:
     _cols: list[str] = field(default_factory=list)
 
     def __post_init__(self):
+        surf = self.placement.surface
+        self._free = len(surf.free) if surf is not None else 0  # free boulders: their columns and summary
+        self._last_state = None  # the state of the last snapshot (not a field: no checkpoint scalar)
         if self.writer is None:
-            self.writer = TimeseriesWriter(self.model.n_legs)
+            self.writer = TimeseriesWriter(self.model.n_legs, extra_columns=boulder_columns(self._free))
 
     def snapshot(self, state: LanderState, t: float, write_row: bool = True) -> dict[str, Any]:
+        self._last_state = state
         i, nl = self.index, self.model.n_legs
         R_st = self.placement.R_ts.T  # slope -> true
         x = state.body_x.numpy()[i].astype(np.float64)
@@ -307,6 +317,13 @@ class Recorder:
                 row[p + f"{s}_force_N"] = sf[k, j]
                 row[p + f"{s}_stroke_m"] = ss[k, j]
                 row[p + f"{s}_energy_J"] = sw[k, j]
+        if self._free:
+            fb = state.free_bodies(self._free)
+            for j in range(self._free):
+                p = f"boulder{j + 1}_"
+                for a, val in zip("xyz", R_st @ fb["x"][i, j]):
+                    row[p + f"{a}_m"] = val
+                row[p + "speed_mps"] = float(np.linalg.norm(fb["v"][i, j]))
         row["stability_margin_m"] = margin_contact
         row["energy_kinetic_J"] = ke
         row["energy_potential_J"] = pe_g - self.pe0 + el
@@ -316,6 +333,26 @@ class Recorder:
         self.writer.add_row(row)
         self.rows += 1
         return row
+
+    def free_boulder_summary(self, state: LanderState) -> list[dict[str, Any]]:
+        """Per free boulder (true frame): its ``[[boulders]]`` index, mass, start and final
+        centre (m), final speed (m/s), largest displacement from the start (m), largest
+        speed (m/s) and largest pad force on it (N)."""
+        surf = self.placement.surface
+        R_st = self.placement.R_ts.T
+        fb = state.free_bodies(self._free)
+        i = self.index
+        out = []
+        for j, spec in enumerate(surf.free):
+            out.append({"boulder": int(surf.free_index[j]), "mass_kg": float(spec.mass),
+                        "radius_m": float(spec.radius),
+                        "initial_position_m": (R_st @ np.asarray(spec.centre, dtype=np.float64)).tolist(),
+                        "final_position_m": (R_st @ fb["x"][i, j]).tolist(),
+                        "final_speed_mps": float(np.linalg.norm(fb["v"][i, j])),
+                        "max_displacement_m": float(fb["max_disp"][i, j]),
+                        "max_speed_mps": float(fb["max_speed"][i, j]),
+                        "max_pad_force_N": float(fb["max_force"][i, j])})
+        return out
 
     def energy_scale(self) -> float:
         """Initial kinetic energy plus the largest potential energy released, J."""
@@ -380,6 +417,8 @@ class Recorder:
         """Keys the recorder adds to ``summary.json``: ``rebound_speed_mps`` and, with a
         load record, the ``record`` block."""
         out: dict[str, Any] = {"rebound_speed_mps": self.rebound_speed if self.touched else None}
+        if self._free and self._last_state is not None:
+            out["free_boulders"] = self.free_boulder_summary(self._last_state)
         if self.record is not None:
             out["record"] = self.record.info()
         return out

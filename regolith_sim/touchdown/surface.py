@@ -12,7 +12,9 @@ A mesh is sampled onto a height grid over its bounding rectangle (node spacing a
 ``spacing``) with vertical rays (Warp mesh queries on the CPU):
 the topmost surface above each node, so overhangs are filled. A boulder is a sphere or a
 closed mesh (a signed-distance grid); it is placed with its lowest point ``embedment``
-below the ground at ``position``. The device form is a
+below the ground at ``position``. A free boulder (``fixed = false``: a sphere resting on
+the ground, rigid-ground cases only) is kept apart (:attr:`TerrainSurface.free`): the
+lander kernel moves it (:mod:`regolith_sim.lander.free_body`). The device form is a
 :class:`~regolith_sim.contact.surface.SurfaceParams` (:meth:`TerrainSurface.params`).
 """
 
@@ -38,7 +40,9 @@ from regolith_sim.config.surface import Boulder, Topography
 from regolith_sim.config.terrain import Terrain, load_terrain, terrain_path
 from regolith_sim.contact.surface import (
     BODY_SPHERE,
+    MAX_FREE_BODIES,
     BodySpec,
+    FreeSphereSpec,
     catmull_rom,
     evaluate_surface,
     make_surface_params,
@@ -66,8 +70,10 @@ class TerrainSurface:
     """The ground's shape on the host (simulation frame, m).
 
     ``heights`` (nx, ny) at ``origin + (i dx, j dy)`` or None (the plane z = 0);
-    ``bodies`` the boulders as :class:`~regolith_sim.contact.surface.BodySpec`; ``meshes``
-    the boulders' closed meshes (a sphere: None) placed in the frame; ``source`` the
+    ``bodies`` the fixed boulders as :class:`~regolith_sim.contact.surface.BodySpec`;
+    ``meshes`` their closed meshes (a sphere: None) placed in the frame; ``free`` the free
+    boulders (:class:`~regolith_sim.contact.surface.FreeSphereSpec`, at their start) and
+    ``free_index`` their indices in the terrain file's ``[[boulders]]``; ``source`` the
     terrain file; ``digest`` a hash of the inputs (files included)."""
 
     heights: np.ndarray | None
@@ -77,6 +83,8 @@ class TerrainSurface:
     meshes: list[trimesh.Trimesh | None]
     source: str
     digest: str
+    free: list[FreeSphereSpec] = field(default_factory=list)
+    free_index: list[int] = field(default_factory=list)
     _params: dict = field(default_factory=dict, repr=False)
 
     # -- geometry on the host --------------------------------------------------------
@@ -99,31 +107,38 @@ class TerrainSurface:
             return np.zeros(np.broadcast(np.asarray(x), np.asarray(y)).shape)
         return catmull_rom(self.heights, self.origin, self.spacing, x, y)
 
-    def params(self, device: Any = "cpu", ground: bool = True, solid: bool = True):
+    def params(self, device: Any = "cpu", ground: bool = True, solid: bool = True, frozen: bool = False):
         """The :class:`~regolith_sim.contact.surface.SurfaceParams` on ``device`` (made
-        once): the ground (height field, or the plane z = 0) and the boulders; with
-        ``ground=False`` the boulders alone; with ``solid=False`` the ground exerts no
-        force and is only the reference of the pads' penetration (the coupled mode, where
-        the soil is the ground)."""
+        once): the ground (height field, or the plane z = 0), the fixed boulders and the
+        free ones (their constants; the lander kernel moves them); with ``ground=False``
+        the boulders alone; with ``solid=False`` the ground exerts no force and is only the
+        reference of the pads' penetration (the coupled mode, where the soil is the
+        ground); with ``frozen=True`` the free boulders are fixed spheres at their start
+        (the surface as it is at release, e.g. for placing the lander)."""
         device = str(wp.get_device(device))
-        key = (device, bool(ground), bool(solid))
+        key = (device, bool(ground), bool(solid), bool(frozen))
         sf = self._params.get(key)
         if sf is None:
+            bodies, free = list(self.bodies), list(self.free)
+            if frozen:
+                bodies += [BodySpec(BODY_SPHERE, np.asarray(f.centre, dtype=np.float64), f.radius) for f in free]
+                free = []
             if not ground:
-                sf = make_surface_params(ground="none", bodies=self.bodies, device=device)
+                sf = make_surface_params(ground="none", bodies=bodies, device=device, free=free)
             elif self.heights is None:
-                sf = make_surface_params(ground="plane", plane_z=0.0, bodies=self.bodies, solid_ground=solid,
-                                         device=device)
+                sf = make_surface_params(ground="plane", plane_z=0.0, bodies=bodies, solid_ground=solid,
+                                         device=device, free=free)
             else:
-                sf = make_surface_params(self.heights, self.origin, self.spacing, self.bodies, solid_ground=solid,
-                                         device=device)
+                sf = make_surface_params(self.heights, self.origin, self.spacing, bodies, solid_ground=solid,
+                                         device=device, free=free)
             self._params[key] = sf
         return sf
 
     def distance(self, points: Any, ground: bool = True) -> tuple[np.ndarray, np.ndarray]:
-        """Signed distance (m) and outward normal of ``points`` (k, 3) to the surface (the
-        lander kernel's function, on the CPU; ``ground=False``: to the boulders alone)."""
-        return evaluate_surface(self.params("cpu", ground), points)
+        """Signed distance (m) and outward normal of ``points`` (k, 3) to the surface at
+        release, free boulders at their start included (the lander kernel's function, on
+        the CPU; ``ground=False``: to the boulders alone)."""
+        return evaluate_surface(self.params("cpu", ground, frozen=True), points)
 
     def check_covers(self, x: Any, y: Any, margin: float, what: str, field: str, source: str | None) -> None:
         """A one-line ConfigError unless the map covers every point (x, y) with ``margin``
@@ -317,6 +332,23 @@ def _boulder(b: Boulder, k: int, ground: TerrainSurface, source: str | None) -> 
     return sample_mesh_sdf(v, np.asarray(placed.faces), cell, margin), placed
 
 
+def _free_on_ground(body: BodySpec, mass: float, surf: TerrainSurface) -> FreeSphereSpec:
+    """A free sphere touching the ground (and the fixed boulders so far) from above: its
+    centre raised along z until its distance to that surface is its radius (a few fixed-
+    point steps; exact on a plane)."""
+    c = np.asarray(body.centre, dtype=np.float64).copy()
+    if surf.bodies or surf.heights is not None:
+        sf = make_surface_params(ground="plane", bodies=surf.bodies, device="cpu") if surf.heights is None else \
+            make_surface_params(surf.heights, surf.origin, surf.spacing, surf.bodies, device="cpu")
+        for _ in range(20):
+            d, _n = evaluate_surface(sf, c[None, :])
+            gap = float(d[0]) - body.radius
+            if abs(gap) < 1.0e-7:
+                break
+            c[2] -= gap
+    return FreeSphereSpec(c, float(body.radius), float(mass))
+
+
 # ----------------------------------------------------------------------------- building
 _CACHE: OrderedDict = OrderedDict()
 _CACHE_SIZE = 4
@@ -333,11 +365,24 @@ def _digest(terrain: Terrain) -> str:
     return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
 
 
-def terrain_surface(terrain: Terrain, source: str | None = None) -> TerrainSurface | None:
+def _refuse_free(terrain: Terrain, source: str | None) -> None:
+    """A one-line ConfigError for the first free boulder of ``terrain`` (they move on rigid
+    ground only)."""
+    for k, b in enumerate(terrain.boulders):
+        if not b.fixed:
+            raise _err("a free boulder moves on rigid ground only: name this terrain from a case with "
+                       "terrain.kind = \"rigid\" (allowed: fixed = true on MPM soil)", f"boulders[{k}].fixed", source)
+
+
+def terrain_surface(terrain: Terrain, source: str | None = None, allow_free: bool = False) -> TerrainSurface | None:
     """The surface of ``terrain`` (None without topography and boulders), built once per
-    process for the same inputs (files included). ConfigErrors name ``source``."""
+    process for the same inputs (files included). Free boulders (``fixed = false``) are
+    kept only with ``allow_free`` (a rigid-ground case); otherwise they are a ConfigError
+    (an MPM soil block holds its boulders in place). ConfigErrors name ``source``."""
     if not terrain.has_surface:
         return None
+    if not allow_free:
+        _refuse_free(terrain, source)
     key = _digest(terrain)
     hit = _CACHE.get(key)
     if hit is not None:
@@ -356,6 +401,13 @@ def terrain_surface(terrain: Terrain, source: str | None = None) -> TerrainSurfa
         surf.check_covers(b.position[0], b.position[1], 0.0, f"boulder {k} at ({b.position[0]:g}, "
                           f"{b.position[1]:g}) m", f"boulders[{k}].position", source)
         body, mesh = _boulder(b, k, surf, source)
+        if not b.fixed:
+            if len(surf.free) >= MAX_FREE_BODIES:
+                raise _err(f"{len(surf.free) + 1} free boulders (allowed: at most {MAX_FREE_BODIES}; fixed = true "
+                           f"for the others)", f"boulders[{k}].fixed", source)
+            surf.free.append(_free_on_ground(body, b.free_mass(), surf))
+            surf.free_index.append(k)
+            continue
         surf.bodies.append(body)
         surf.meshes.append(mesh)
     _CACHE[key] = surf
@@ -373,7 +425,7 @@ def surface_for_case(case: Any) -> tuple[TerrainSurface | None, Terrain | None, 
         return None, None, None
     path = terrain_path(name, case.source)
     terrain = load_terrain(path)
-    return terrain_surface(terrain, source=str(path)), terrain, path
+    return terrain_surface(terrain, source=str(path), allow_free=getattr(tc, "kind", None) == "rigid"), terrain, path
 
 
 # ----------------------------------------------------------------------------- coupled mode

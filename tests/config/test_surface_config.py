@@ -38,6 +38,7 @@ def surface_error(path: Path) -> str:
     return str(e.value)
 
 
+FREE = '[[boulders]]\nshape = "sphere"\ndiameter = 0.3\nposition = [0.0, 0.0]\nfixed = false\n'
 MAP = '[topography]\nkind = "height_map"\nfile = "h.npy"\nspacing = 0.1\n'
 
 
@@ -55,8 +56,13 @@ def test_topography_keys_and_files(tmp_path):
         ('[topography]\nkind = "height_map"\nfile = "nope.npy"\nspacing = 0.1\n', "topography.file", "not found"),
         (MAP.replace("0.1", "-1.0"), "topography.spacing", "out of range"),
         (MAP + 'offset = [1.0, 0.0, 0.0]\n', "topography", "applies to a mesh"),
-        ('[[boulders]]\nshape = "sphere"\ndiameter = 0.3\nposition = [0.0, 0.0]\nfixed = false\n', "boulders[0]",
-         "free boulders are not available yet"),
+        ('[[boulders]]\nshape = "mesh"\nfile = "rock.stl"\nposition = [0.0, 0.0]\nfixed = false\n', "boulders[0]",
+         "fixed: a free boulder must be a sphere"),
+        (FREE + 'embedment = 0.05\n', "boulders[0]", "a free boulder rests on the ground"),
+        (FREE + 'density = 50.0\n', "boulders[0]", "density: 50.0 kg/m^3 is out of range (allowed: 100 <= density"),
+        (FREE + 'mass = 0.0\n', "boulders[0]", "mass: 0.0 kg is out of range"),
+        (FREE + 'mass = 10.0\ndensity = 2700.0\n', "boulders[0]", "density or mass, not both"),
+        (FREE.replace("false", "true") + 'mass = 10.0\n', "boulders[0]", "mass: applies to a free boulder"),
         ('[[boulders]]\nshape = "sphere"\nposition = [0.0, 0.0]\n', "boulders[0]", "needs its diameter"),
         ('[[boulders]]\nshape = "sphere"\ndiameter = 0.3\nembedment = 0.3\nposition = [0.0, 0.0]\n', "boulders[0]",
          "buries the sphere"),
@@ -159,3 +165,19 @@ def test_cli_prints_one_line(tmp_path, capsys):
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and "topography.file: h.npy: 1 NaN or infinite heights, the first at row 0, column 0" \
             in err[0], (argv, err)
+
+
+def test_free_boulders_on_rigid_ground_only(tmp_path):
+    body = 'size = [2.0, 2.0]\ndepth = 0.6\ncell_size = 0.2\nsoil = "soil1"\n' + FREE + 'density = 3000.0\n'
+    path = write(tmp_path, "free.toml", 'kind = "terrain"\n' + body)
+    t = load_terrain(path)
+    surf = terrain_surface(t, source=str(path), allow_free=True)  # a rigid-ground case's surface
+    assert not surf.bodies and len(surf.free) == 1 and surf.free_index == [0]
+    f = surf.free[0]
+    assert f.mass == pytest.approx(3000.0 * np.pi * 0.3**3 / 6.0) and f.radius == 0.15
+    assert np.allclose(f.centre, [0.0, 0.0, 0.15])  # resting on the plane
+    for call in (lambda: terrain_surface(t, source=str(path)), lambda: build_soil_block(t)):  # MPM soil
+        with pytest.raises(ConfigError) as e:
+            call()
+        one_line(e.value, "free.toml: boulders[0].fixed: a free boulder moves on rigid ground only",
+                 "allowed: fixed = true on MPM soil")
