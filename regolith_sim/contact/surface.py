@@ -99,7 +99,7 @@ class SurfaceBody:
 @wp.struct
 class FreeSphere:
     """Constants of a free solid sphere: ``radius`` m, ``mass`` kg, ``inertia`` kg m^2
-    (``2 m r^2 / 5``), ``centre`` m its start position (the reference of its displacement)."""
+    (``2 m r^2 / 5``), ``centre`` m its start position (touching the surface)."""
 
     radius: float
     mass: float

@@ -242,6 +242,7 @@ class LanderState:
     smp_pad_f: wp.array = None
     # free bodies of the surface (see regolith_sim.lander.free_body), n MAX_FREE each
     fb_x: wp.array = None
+    fb_home: wp.array = None
     fb_v: wp.array = None
     fb_w: wp.array = None
     fb_dx: wp.array = None
@@ -549,7 +550,8 @@ class LanderIntegrator:
         def z(size, dtype):
             return wp.zeros(size, dtype=dtype, device=d)
 
-        return dict(fb_x=wp.array(x.reshape(-1, 3).astype(np.float32), dtype=wp.vec3, device=d), fb_v=z(nf, wp.vec3),
+        x = x.reshape(-1, 3).astype(np.float32)
+        return dict(fb_x=wp.array(x, dtype=wp.vec3, device=d), fb_home=wp.array(x, dtype=wp.vec3, device=d), fb_v=z(nf, wp.vec3),
                     fb_w=z(nf, wp.vec3), fb_dx=z(nf, wp.vec3), fb_dv=z(nf, wp.vec3), fb_f=z(nf, wp.vec3),
                     fb_t=z(nf, wp.vec3), fb_contact=z(nf, int), fb_vimpact=z(nf, float),
                     fb_pad_contact=z(npf, int), fb_pad_vimpact=z(npf, float), fb_pad_fd=z(npf, wp.vec3),

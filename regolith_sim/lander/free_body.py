@@ -157,7 +157,7 @@ def free_bodies_substep(gp: GroundParams, sf: SurfaceParams, st: StateArrays, ou
             st.fb_w[fi] = w_new
             led.contact_damping = led.contact_damping + (nf - nfe) * (-wp.dot(v_new, n)) * dt
             led.friction = led.friction - wp.dot(ft, v_new + wp.cross(w_new, rc)) * dt
-            out.fb_max_disp[fi] = wp.max(out.fb_max_disp[fi], wp.length(X + dt * v_new - fs.centre))
+            out.fb_max_disp[fi] = wp.max(out.fb_max_disp[fi], wp.length(X + dt * v_new - st.fb_home[fi]))
             out.fb_max_speed[fi] = wp.max(out.fb_max_speed[fi], wp.length(v_new))
     if integrate:
         for k in range(n_legs):

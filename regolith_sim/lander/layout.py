@@ -107,6 +107,7 @@ class StateArrays:
     pad_vimpact: wp.array(dtype=float)  # (n MAX_LEGS,) m/s, normal speed at the last impact
     # free bodies of the surface (lander.free_body), per lander: fi = i MAX_FREE + b
     fb_x: wp.array(dtype=wp.vec3)  # (n MAX_FREE,) m, centre
+    fb_home: wp.array(dtype=wp.vec3)  # (n MAX_FREE,) m, centre at the start (the reference of the displacement)
     fb_v: wp.array(dtype=wp.vec3)  # (n MAX_FREE,) m/s
     fb_w: wp.array(dtype=wp.vec3)  # (n MAX_FREE,) rad/s, angular velocity
     fb_dx: wp.array(dtype=wp.vec3)  # (n MAX_FREE,) m, increments within a call (scratch)
@@ -142,7 +143,7 @@ class OutputArrays:
     leg_max_bend: wp.array(dtype=float)  # N m, largest magnitude
     pad_max_force: wp.array(dtype=float)  # (n MAX_LEGS,) N, largest magnitude of pad_force
     energy: wp.array2d(dtype=float)  # (n, N_ENERGY) J, columns ENERGY_*
-    fb_max_disp: wp.array(dtype=float)  # (n MAX_FREE,) m, largest distance of a free body from its start
+    fb_max_disp: wp.array(dtype=float)  # (n MAX_FREE,) m, largest distance of a free body from fb_home
     fb_max_speed: wp.array(dtype=float)  # (n MAX_FREE,) m/s, largest speed of a free body
     fb_max_force: wp.array(dtype=float)  # (n MAX_FREE,) N, largest total pad force on a free body
 

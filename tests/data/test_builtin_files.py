@@ -17,9 +17,9 @@ def test_builtin_files_are_package_data():
     pkg = ROOT / "regolith_sim" / "data"
     for kind in ("terrains", "landers", "soils"):
         assert builtin_dir(kind) == pkg / kind
-    assert builtin_names("terrains") == ["boulder_30cm", "crater_5m", "flat", "lander_box", "lander_box_x2",
-                                         "lander_patches", "slope_15", "slope_5", "steps_high_low", "steps_one_high",
-                                         "steps_two_high"]
+    assert builtin_names("terrains") == ["boulder_30cm", "boulder_30cm_free", "crater_5m", "flat", "lander_box",
+                                         "lander_box_x2", "lander_patches", "slope_15", "slope_5", "steps_high_low",
+                                         "steps_one_high", "steps_two_high"]
     assert builtin_names("landers") == ["cel_study", "heavy_lander", "lunar_480kg", "microgravity_3leg"]
     assert builtin_names("soils") == ["soil1", "soil2", "soil3"] == sorted(SOIL_PRESETS)
     assert builtin_file("terrains", "nope") is None
