@@ -304,14 +304,16 @@ class LanderState:
         return out
 
     def free_bodies(self, n_free: int) -> dict[str, np.ndarray]:
-        """The first ``n_free`` free bodies of every lander: ``x``, ``v``, ``w`` (n, n_free,
-        3) m, m/s, rad/s; ``max_disp`` (m), ``max_speed`` (m/s), ``max_force`` (N) (n, n_free)."""
+        """The first ``n_free`` free bodies of every lander: ``x``, ``v``, ``w``, ``home``
+        (the start centre) (n, n_free, 3) m, m/s, rad/s, m; ``max_disp`` (m), ``max_speed``
+        (m/s), ``max_force`` (N) (n, n_free)."""
         n = self.n
 
         def r(a, shape):
             return a.numpy().reshape((n, MAX_FREE) + shape)[:, :n_free].astype(np.float64)
 
         return {"x": r(self.fb_x, (3,)), "v": r(self.fb_v, (3,)), "w": r(self.fb_w, (3,)),
+                "home": r(self.fb_home, (3,)),
                 "max_disp": r(self.fb_max_disp, ()), "max_speed": r(self.fb_max_speed, ()),
                 "max_force": r(self.fb_max_force, ())}
 
@@ -458,7 +460,8 @@ class LanderIntegrator:
                 m_f = float(self._free_masses.min())
                 m_pad = min(leg.pad_mass for leg in m.legs)
                 for m_red, m_e in ((1.0 / (1.0 / m_pad + 1.0 / m_f), m.total_mass), (m_f, m_f)):
-                    delta = ((nrm.exponent + 1.0) * 0.5 * m_e * v_ref**2 / nrm.stiffness) ** (1.0 / (nrm.exponent + 1.0))
+                    e_imp = 0.5 * m_e * v_ref**2
+                    delta = ((nrm.exponent + 1.0) * e_imp / nrm.stiffness) ** (1.0 / (nrm.exponent + 1.0))
                     omega2 = max(omega2, nrm.exponent * nrm.stiffness * delta ** (nrm.exponent - 1.0) / m_red)
         omega = math.sqrt(max(omega2, 1.0))
         zeta = 0.5 * beta * omega
@@ -551,9 +554,9 @@ class LanderIntegrator:
             return wp.zeros(size, dtype=dtype, device=d)
 
         x = x.reshape(-1, 3).astype(np.float32)
-        return dict(fb_x=wp.array(x, dtype=wp.vec3, device=d), fb_home=wp.array(x, dtype=wp.vec3, device=d), fb_v=z(nf, wp.vec3),
-                    fb_w=z(nf, wp.vec3), fb_dx=z(nf, wp.vec3), fb_dv=z(nf, wp.vec3), fb_f=z(nf, wp.vec3),
-                    fb_t=z(nf, wp.vec3), fb_contact=z(nf, int), fb_vimpact=z(nf, float),
+        return dict(fb_x=wp.array(x, dtype=wp.vec3, device=d), fb_home=wp.array(x, dtype=wp.vec3, device=d),
+                    fb_v=z(nf, wp.vec3), fb_w=z(nf, wp.vec3), fb_dx=z(nf, wp.vec3), fb_dv=z(nf, wp.vec3),
+                    fb_f=z(nf, wp.vec3), fb_t=z(nf, wp.vec3), fb_contact=z(nf, int), fb_vimpact=z(nf, float),
                     fb_pad_contact=z(npf, int), fb_pad_vimpact=z(npf, float), fb_pad_fd=z(npf, wp.vec3),
                     fb_pad_ft=z(npf, wp.vec3), fb_pad_arm=z(npf, wp.vec3), fb_max_disp=z(nf, float),
                     fb_max_speed=z(nf, float), fb_max_force=z(nf, float))

@@ -118,7 +118,7 @@ class StateArrays:
     fb_vimpact: wp.array(dtype=float)  # (n MAX_FREE,) m/s, normal speed at its last impact on the ground
     fb_pad_contact: wp.array(dtype=int)  # (n MAX_LEGS MAX_FREE,) 1 while pad and body touch
     fb_pad_vimpact: wp.array(dtype=float)  # (n MAX_LEGS MAX_FREE,) m/s, approach speed at their last impact
-    fb_pad_fd: wp.array(dtype=wp.vec3)  # (n MAX_LEGS MAX_FREE,) N, damping part of the body's force on the pad (scratch)
+    fb_pad_fd: wp.array(dtype=wp.vec3)  # (n MAX_LEGS MAX_FREE,) N, damping part of the force on the pad (scratch)
     fb_pad_ft: wp.array(dtype=wp.vec3)  # (n MAX_LEGS MAX_FREE,) N, friction part of it (scratch)
     fb_pad_arm: wp.array(dtype=wp.vec3)  # (n MAX_LEGS MAX_FREE,) m, body centre -> contact point (scratch)
 

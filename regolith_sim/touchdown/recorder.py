@@ -346,7 +346,7 @@ class Recorder:
         for j, spec in enumerate(surf.free):
             out.append({"boulder": int(surf.free_index[j]), "mass_kg": float(spec.mass),
                         "radius_m": float(spec.radius),
-                        "initial_position_m": (R_st @ np.asarray(spec.centre, dtype=np.float64)).tolist(),
+                        "initial_position_m": (R_st @ fb["home"][i, j]).tolist(),
                         "final_position_m": (R_st @ fb["x"][i, j]).tolist(),
                         "final_speed_mps": float(np.linalg.norm(fb["v"][i, j])),
                         "max_displacement_m": float(fb["max_disp"][i, j]),
