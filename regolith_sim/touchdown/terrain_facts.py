@@ -26,13 +26,17 @@ def _describe(surf: TerrainSurface) -> list[str]:
         what = "sphere" if surf.meshes[k] is None else "mesh"
         c = b.centre
         lines.append(f"#   boulder {k}: {what}, centre ({c[0]:.4g}, {c[1]:.4g}, {c[2]:.4g}) m, radius {b.radius:.4g} m")
+    for k, f in zip(surf.free_index, surf.free):
+        c = f.centre
+        lines.append(f"#   boulder {k}: free sphere (rigid ground only), centre ({c[0]:.4g}, {c[1]:.4g}, {c[2]:.4g}) m, "
+                     f"radius {f.radius:.4g} m, {f.mass:.4g} kg")
     return lines
 
 
 def shaped_ground_text(kind: str, model: Any, path: str | Path) -> str:
     """TOML comment lines on the shaped ground of a terrain or case file ("" without one)."""
     if kind == "terrain":
-        surf = terrain_surface(model, source=str(path)) if model.has_surface else None
+        surf = terrain_surface(model, source=str(path), allow_free=True) if model.has_surface else None
         lines = []
     elif kind == "case":
         surf, _, tpath = surface_for_case(model)
