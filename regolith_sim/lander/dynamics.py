@@ -20,7 +20,9 @@ float32 round-off of the small per-sub-step increments negligible.
 World frame here = the simulation frame (the slope frame in rigid-ground mode): the ground
 plane under pad k is ``z = plane_height[k]``, or the batch's surface
 (:mod:`regolith_sim.contact.surface`: height field and rigid bodies, contact along the
-local normal); gravity is a per-lander vector.
+local normal); gravity is a per-lander vector. The surface's free bodies (loose spheres)
+are integrated in the same sub-step loop, each lander moving its own copy
+(:mod:`regolith_sim.lander.free_body`).
 
 Layout: the kernel's arguments are the structs of :mod:`regolith_sim.lander.layout`,
 packed by name from :class:`LanderState`; its sub-step terms are the functions of
@@ -331,7 +333,8 @@ class LanderIntegrator:
     ``gravity``: (3,) or (n, 3) m/s^2 in the simulation frame. ``plane_heights``: (n, legs)
     ground plane height under each pad, m. ``surface``: a
     :class:`~regolith_sim.contact.surface.SurfaceParams` on this device shared by the batch
-    (default the plane of ``plane_heights``). ``substep``: s, default from the stiffest
+    (default the plane of ``plane_heights``); its free bodies start at rest on it in every
+    lander's state (``LanderState.fb_*``, read with :meth:`LanderState.free_bodies`). ``substep``: s, default from the stiffest
     member (``safety * 2 / omega_max``).
     """
 
