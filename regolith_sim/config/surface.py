@@ -28,9 +28,10 @@ Keys (lengths in m unless ``units`` says otherwise for the numbers *inside* a fi
     # density = 2700.0         # kg/m^3 of a free boulder (default 2700, basalt); or
     # mass = 38.2              # kg (not both)
 
-A free boulder (``fixed = false``, rigid-ground cases only) is a solid sphere resting on
-the ground (``embedment = 0``) that the footpads push and that rolls and slides on the
-ground under gravity; its mass is ``mass`` or ``density`` times its volume.
+A free boulder (``fixed = false``, rigid-ground cases only) is a solid sphere or a closed
+mesh of uniform density resting on the ground (``embedment = 0``) that the footpads push
+and that rolls, tips and slides on the ground under gravity; its mass is ``mass`` or
+``density`` times its volume.
 
 A map's rows run along +y, its columns along +x: ``heights[row, col]`` is the ground
 height at ``x = origin[0] + col dx``, ``y = origin[1] + row dy`` (a GeoTIFF's rows run
@@ -152,7 +153,7 @@ class Boulder(StrictModel):
                                                                                   "mesh (z, y, x axes)")
     position: tuple[float, float] = Field(description="m, x, y of its centre (a mesh: its bounding box's)")
     embedment: float = Field(0.0, ge=0.0, le=50.0, description="m, depth of its lowest point below the ground")
-    fixed: bool = Field(True, description="held in place; false: a free sphere on rigid ground")
+    fixed: bool = Field(True, description="held in place; false: a free boulder on rigid ground")
     density: float | None = Field(None, description="kg/m^3, of a free boulder (default 2700)")
     mass: float | None = Field(None, description="kg, of a free boulder (instead of density)")
 
@@ -193,9 +194,6 @@ class Boulder(StrictModel):
                     raise ValueError(f"{name}: applies to a free boulder (allowed: fixed = false with {name}, "
                                      f"or no {name})")
             return
-        if self.shape != "sphere":
-            raise ValueError("fixed: a free boulder must be a sphere (allowed: fixed = true for shape = \"mesh\", "
-                             "or shape = \"sphere\")")
         if self.embedment != 0.0:
             raise ValueError(f"embedment: {self.embedment} m; a free boulder rests on the ground (allowed: "
                              f"embedment = 0 with fixed = false)")
@@ -215,13 +213,16 @@ class Boulder(StrictModel):
     def length_factor(self) -> float:
         return UNIT_FACTORS[self.units] * self.scale
 
-    def free_mass(self) -> float:
-        """kg, mass of a free sphere: ``mass``, or ``density`` (default
-        :data:`DEFAULT_BOULDER_DENSITY`) times its volume."""
+    def free_mass(self, volume: float | None = None) -> float:
+        """kg, mass of a free boulder: ``mass``, or ``density`` (default
+        :data:`DEFAULT_BOULDER_DENSITY`) times its volume (m^3; a sphere's from its
+        diameter, a mesh's given)."""
         if self.mass is not None:
             return float(self.mass)
         rho = DEFAULT_BOULDER_DENSITY if self.density is None else float(self.density)
-        return rho * math.pi * float(self.diameter) ** 3 / 6.0
+        if volume is None:
+            volume = math.pi * float(self.diameter) ** 3 / 6.0
+        return rho * float(volume)
 
 
 def resolve_file(name: str, base_dir: str | Path | None) -> str:

@@ -25,11 +25,14 @@ signed-distance field sampled on a grid in the frame (trilinear; the normal is t
 normalised gradient of the interpolant; beyond the sampled box the distance to the box is
 added, an upper bound).
 
-**Free spheres** (:class:`FreeSphere`, ``n_free`` of them, at most
-:data:`MAX_FREE_BODIES`): loose boulders that the lander kernel moves. The surface holds
-only their constants (radius, mass, inertia, start centre); their positions and velocities
-are per-lander state of the kernel (:mod:`regolith_sim.lander.free_body`), so they are no
-part of :func:`surface_distance` — they rest on the surface like the pads do.
+**Free bodies** (:class:`FreeBody`, ``n_free`` of them, at most
+:data:`MAX_FREE_BODIES`): loose boulders that the lander kernel moves, solid spheres or
+closed meshes. The surface holds only their constants (mass, inertia, start centre of
+mass; a mesh's signed-distance field in its body frame, in ``sdf`` like the fixed bodies',
+and its contact points, the vertices of its convex hull, in ``free_points``); their
+positions, attitudes and velocities are per-lander state of the kernel
+(:mod:`regolith_sim.lander.free_body`), so they are no part of :func:`surface_distance` —
+they rest on the surface like the pads do.
 
 **Union.** The distance of the surface is the smallest of the ground's and the bodies';
 the normal is the one of the nearest part. With ``ground_solid = 0`` (the coupled mode)
@@ -61,8 +64,8 @@ from .normal import NormalParams, normal_force
 
 __all__ = [
     "SURFACE_PLANE", "SURFACE_FIELD", "GROUND_NONE", "GROUND_PLANE", "GROUND_HEIGHTS",
-    "BODY_SPHERE", "BODY_SDF", "MAX_FREE_BODIES",
-    "SurfaceBody", "FreeSphere", "SurfaceParams", "BodySpec", "FreeSphereSpec",
+    "BODY_SPHERE", "BODY_SDF", "MAX_FREE_BODIES", "MAX_FREE_POINTS", "FREE_SPHERE", "FREE_MESH",
+    "SurfaceBody", "FreeBody", "SurfaceParams", "BodySpec", "FreeBodySpec", "FreeSphereSpec",
     "surface_distance", "heightfield_distance", "body_distance", "bodies_distance",
     "make_surface_params", "plane_surface", "catmull_rom", "sample_mesh_heights", "sample_mesh_sdf",
     "evaluate_surface", "advance_spheres",
@@ -77,7 +80,10 @@ BODY_SPHERE = 0
 BODY_SDF = 1
 
 FAR = 1.0e30  # m, the distance of no surface
-MAX_FREE_BODIES = 8  # free spheres of a surface (per lander of a batch, each its own state)
+MAX_FREE_BODIES = 8  # free bodies of a surface (per lander of a batch, each its own state)
+MAX_FREE_POINTS = 64  # contact points of a free mesh body (its convex hull's vertices, thinned)
+FREE_SPHERE = 0
+FREE_MESH = 1
 
 
 @wp.struct
@@ -97,14 +103,26 @@ class SurfaceBody:
 
 
 @wp.struct
-class FreeSphere:
-    """Constants of a free solid sphere: ``radius`` m, ``mass`` kg, ``inertia`` kg m^2
-    (``2 m r^2 / 5``), ``centre`` m its start position (touching the surface)."""
+class FreeBody:
+    """Constants of a free rigid body: ``kind`` (:data:`FREE_SPHERE` | :data:`FREE_MESH`),
+    ``radius`` m (a sphere's; a mesh's bounding radius about its centre of mass), ``mass``
+    kg, ``inertia`` kg m^2 (a sphere's ``2 m r^2 / 5``; a mesh's smallest principal
+    moment), ``centre`` m its start centre of mass (touching the surface). A mesh also:
+    ``inertia_body`` and its inverse (kg m^2 about the centre of mass, body axes = the
+    frame's axes at the start), ``shape`` its signed-distance field in the body frame
+    (kind ``BODY_SDF``, in :attr:`SurfaceParams.sdf`), ``pt_offset`` and ``n_pts`` its
+    contact points (body frame, in :attr:`SurfaceParams.free_points`)."""
 
+    kind: int
     radius: float
     mass: float
     inertia: float
     centre: wp.vec3
+    inertia_body: wp.mat33
+    inertia_body_inv: wp.mat33
+    shape: SurfaceBody
+    pt_offset: int
+    n_pts: int
 
 
 @wp.struct
@@ -123,8 +141,9 @@ class SurfaceParams:
     n_bodies: int
     bodies: wp.array(dtype=SurfaceBody)  # (max(n_bodies, 1),)
     sdf: wp.array(dtype=float)  # m, sampled distances of the SDF bodies, flat
-    n_free: int  # free spheres (0..MAX_FREE_BODIES), not part of the distance
-    free: wp.array(dtype=FreeSphere)  # (max(n_free, 1),)
+    n_free: int  # free bodies (0..MAX_FREE_BODIES), not part of the distance
+    free: wp.array(dtype=FreeBody)  # (max(n_free, 1),)
+    free_points: wp.array(dtype=wp.vec3)  # m, contact points of the free meshes in their body frames, flat
 
 
 # ----------------------------------------------------------------------------- device
@@ -294,12 +313,26 @@ class BodySpec:
 
 
 @dataclass
-class FreeSphereSpec:
-    """A free solid sphere on the host: start ``centre`` (3,) m, ``radius`` m, ``mass`` kg."""
+class FreeBodySpec:
+    """A free rigid body on the host: start ``centre`` (3,) m (of mass), ``radius`` m,
+    ``mass`` kg; a solid sphere, or with ``shape`` a closed mesh: ``shape`` its
+    :class:`BodySpec` (``BODY_SDF``) in the body frame (origin at the centre of mass, axes
+    those of the frame at the start), ``inertia`` (3, 3) kg m^2 about the centre of mass,
+    ``points`` (k, 3) m its contact points in the body frame (k <= :data:`MAX_FREE_POINTS`)."""
 
     centre: np.ndarray
     radius: float
     mass: float
+    shape: BodySpec | None = None
+    inertia: np.ndarray | None = None
+    points: np.ndarray | None = None
+
+    @property
+    def is_mesh(self) -> bool:
+        return self.shape is not None
+
+
+FreeSphereSpec = FreeBodySpec  # a free solid sphere: FreeBodySpec(centre, radius, mass)
 
 
 def catmull_rom(heights: np.ndarray, origin: Sequence[float], spacing: Sequence[float], x: Any,
@@ -348,13 +381,13 @@ def _body_struct(b: BodySpec, offset: int) -> SurfaceBody:
 def make_surface_params(heights: np.ndarray | None = None, origin: Sequence[float] = (0.0, 0.0),
                         spacing: Sequence[float] = (1.0, 1.0), bodies: Sequence[BodySpec] = (),
                         ground: str = "heights", plane_z: float = 0.0, solid_ground: bool = True,
-                        device: Any = None, free: Sequence[FreeSphereSpec] = ()) -> SurfaceParams:
+                        device: Any = None, free: Sequence[FreeBodySpec] = ()) -> SurfaceParams:
     """A ``SURFACE_FIELD`` surface on ``device``: ``ground`` ``"heights"`` (the grid
     ``heights`` (nx, ny) m, nx, ny >= 2, node (0, 0) at ``origin`` (m), spacing (m)),
     ``"plane"`` (``z = plane_z``) or ``"none"``; plus ``bodies``. ``solid_ground=False``:
     only the bodies push, the ground is where the lander kernel measures the pads'
     penetration from (the coupled mode, where the soil carries the pads). ``free``: at
-    most :data:`MAX_FREE_BODIES` free spheres (their constants; the lander kernel moves
+    most :data:`MAX_FREE_BODIES` free bodies (their constants; the lander kernel moves
     them). ``ValueError`` for bad values."""
     d = wp.get_device(device)
     sf = SurfaceParams()
@@ -393,24 +426,51 @@ def make_surface_params(heights: np.ndarray | None = None, origin: Sequence[floa
     if not structs:
         structs = [_body_struct(BodySpec(BODY_SPHERE, np.zeros(3), 0.0), 0)]
     sf.bodies = wp.array(structs, dtype=SurfaceBody, device=d)
-    sf.sdf = wp.array(np.concatenate(parts) if parts else np.zeros(1, np.float32), dtype=float, device=d)
     if len(free) > MAX_FREE_BODIES:
-        raise ValueError(f"make_surface_params.free: {len(free)} free spheres (allowed: at most {MAX_FREE_BODIES})")
-    fs = []
+        raise ValueError(f"make_surface_params.free: {len(free)} free bodies (allowed: at most {MAX_FREE_BODIES})")
+    fs, pts = [], []
     for b in free:
         r, m = float(b.radius), float(b.mass)
         if not (r > 0.0 and m > 0.0 and math.isfinite(r) and math.isfinite(m)):
             raise ValueError(f"make_surface_params.free: radius {r} m, mass {m} kg (allowed: > 0)")
-        f = FreeSphere()
-        f.radius, f.mass, f.inertia = r, m, 0.4 * m * r * r
+        f = FreeBody()
+        f.radius, f.mass = r, m
         f.centre = wp.vec3(*[float(c) for c in b.centre])
+        f.pt_offset, f.n_pts = len(pts), 0
+        if b.is_mesh:
+            inertia = np.asarray(b.inertia, dtype=np.float64).reshape(3, 3)
+            p = np.asarray(b.points, dtype=np.float64).reshape(-1, 3)
+            if not 1 <= len(p) <= MAX_FREE_POINTS or b.shape.kind != BODY_SDF:
+                raise ValueError(f"make_surface_params.free: a mesh body with {len(p)} contact points (allowed: "
+                                 f"1 .. {MAX_FREE_POINTS}, and a BODY_SDF shape)")
+            f.kind = FREE_MESH
+            f.inertia = float(np.linalg.eigvalsh(inertia).min())
+            f.inertia_body = wp.mat33(*inertia.ravel().tolist())
+            f.inertia_body_inv = wp.mat33(*np.linalg.inv(inertia).ravel().tolist())
+            f.shape = _body_struct(b.shape, off)
+            parts.append(np.asarray(b.shape.sdf, dtype=np.float32).ravel())
+            off += parts[-1].size
+            f.n_pts = len(p)
+            pts += [wp.vec3(*row.tolist()) for row in p]
+        else:
+            f.kind = FREE_SPHERE
+            f.inertia = 0.4 * m * r * r
+            f.inertia_body = wp.mat33(*(np.eye(3) * f.inertia).ravel().tolist())
+            f.inertia_body_inv = wp.mat33(*(np.eye(3) / f.inertia).ravel().tolist())
+            f.shape = _body_struct(BodySpec(BODY_SPHERE, np.zeros(3), r), 0)
         fs.append(f)
     sf.n_free = len(fs)
     if not fs:
-        f = FreeSphere()
-        f.radius, f.mass, f.inertia, f.centre = 1.0, 1.0, 1.0, wp.vec3(0.0, 0.0, 0.0)
+        f = FreeBody()
+        f.kind, f.radius, f.mass, f.inertia, f.centre = FREE_SPHERE, 1.0, 1.0, 1.0, wp.vec3(0.0, 0.0, 0.0)
+        f.inertia_body = wp.mat33(*np.eye(3).ravel().tolist())
+        f.inertia_body_inv = wp.mat33(*np.eye(3).ravel().tolist())
+        f.shape = _body_struct(BodySpec(BODY_SPHERE, np.zeros(3), 1.0), 0)
+        f.pt_offset, f.n_pts = 0, 0
         fs = [f]
-    sf.free = wp.array(fs, dtype=FreeSphere, device=d)
+    sf.free = wp.array(fs, dtype=FreeBody, device=d)
+    sf.free_points = wp.array(pts if pts else [wp.vec3(0.0, 0.0, 0.0)], dtype=wp.vec3, device=d)
+    sf.sdf = wp.array(np.concatenate(parts) if parts else np.zeros(1, np.float32), dtype=float, device=d)
     return sf
 
 

@@ -38,12 +38,13 @@ import numpy as np
 import warp as wp
 
 from regolith_sim.contact.rigid_ground import GroundParams, make_ground_params
-from regolith_sim.contact.surface import SurfaceParams, plane_surface
+from regolith_sim.contact.surface import FREE_MESH, SurfaceParams, plane_surface
 
 from .free_body import free_bodies_substep, free_clear, free_forces_start, free_pad_contact, free_write_back
 from .layout import (
     MAX_FREE,
     MAX_LEGS,
+    MAX_POINTS,
     N_ENERGY,
     N_MEMBERS,
     BodyParams,
@@ -247,6 +248,8 @@ class LanderState:
     fb_home: wp.array = None
     fb_v: wp.array = None
     fb_w: wp.array = None
+    fb_q: wp.array = None
+    fb_L: wp.array = None
     fb_dx: wp.array = None
     fb_dv: wp.array = None
     fb_f: wp.array = None
@@ -258,6 +261,12 @@ class LanderState:
     fb_pad_fd: wp.array = None
     fb_pad_ft: wp.array = None
     fb_pad_arm: wp.array = None
+    fb_npts: wp.array = None
+    fb_pt_contact: wp.array = None
+    fb_pt_vimpact: wp.array = None
+    fb_pt_fd: wp.array = None
+    fb_pt_ft: wp.array = None
+    fb_pt_arm: wp.array = None
     fb_max_disp: wp.array = None
     fb_max_speed: wp.array = None
     fb_max_force: wp.array = None
@@ -307,15 +316,16 @@ class LanderState:
 
     def free_bodies(self, n_free: int) -> dict[str, np.ndarray]:
         """The first ``n_free`` free bodies of every lander: ``x``, ``v``, ``w``, ``home``
-        (the start centre) (n, n_free, 3) m, m/s, rad/s, m; ``max_disp`` (m), ``max_speed``
-        (m/s), ``max_force`` (N) (n, n_free)."""
+        (the start centre) (n, n_free, 3) m, m/s, rad/s, m; ``q`` (n, n_free, 4) attitude
+        (x, y, z, w) from the start; ``max_disp`` (m), ``max_speed`` (m/s), ``max_force``
+        (N) (n, n_free)."""
         n = self.n
 
         def r(a, shape):
             return a.numpy().reshape((n, MAX_FREE) + shape)[:, :n_free].astype(np.float64)
 
         return {"x": r(self.fb_x, (3,)), "v": r(self.fb_v, (3,)), "w": r(self.fb_w, (3,)),
-                "home": r(self.fb_home, (3,)),
+                "home": r(self.fb_home, (3,)), "q": r(self.fb_q, (4,)),
                 "max_disp": r(self.fb_max_disp, ()), "max_speed": r(self.fb_max_speed, ()),
                 "max_force": r(self.fb_max_force, ())}
 
@@ -402,7 +412,14 @@ class LanderIntegrator:
         self._grounds = grounds
         self.surface = surface if surface is not None else plane_surface(d)
         n_free = int(self.surface.n_free)
-        self._free_masses = self.surface.free.numpy()["mass"][:n_free].astype(np.float64) if n_free else np.zeros(0)
+        free = self.surface.free.numpy()[:n_free]
+        self._free_masses = free["mass"].astype(np.float64)
+        self._free_mesh = free["kind"] == FREE_MESH
+        # kg, the smallest mass a contact point of each body moves with (a mesh's point at
+        # its bounding radius about its smallest principal axis; a sphere: its mass)
+        self._free_contact_masses = np.where(
+            self._free_mesh, 1.0 / (1.0 / self._free_masses + free["radius"].astype(np.float64) ** 2
+                                    / free["inertia"].astype(np.float64)), self._free_masses)
         self.substep = float(substep) if substep else self.stable_substep(safety=safety, v_ref=v_ref)
         self._zero_ext = wp.zeros(self.n * MAX_LEGS, dtype=wp.vec3, device=d)
         self._zero_mass = wp.zeros(self.n * MAX_LEGS, dtype=wp.mat33, device=d)
@@ -460,7 +477,7 @@ class LanderIntegrator:
             if self._free_masses.size and self.ground_on[i]:
                 # pad against the lightest free body (reduced mass), that body on the ground
                 nrm = gd.normal
-                m_f = float(self._free_masses.min())
+                m_f = float(self._free_contact_masses.min())
                 m_pad = min(leg.pad_mass for leg in m.legs)
                 for m_red, m_e in ((1.0 / (1.0 / m_pad + 1.0 / m_f), m.total_mass), (m_f, m_f)):
                     e_imp = 0.5 * m_e * v_ref**2
@@ -540,7 +557,7 @@ class LanderIntegrator:
         ``(m |g| / K)^(1/n)``."""
         d = self.device
         n = self.n
-        nf, npf = n * MAX_FREE, n * MAX_LEGS * MAX_FREE
+        nf, npf, npt = n * MAX_FREE, n * MAX_LEGS * MAX_FREE, n * MAX_FREE * MAX_POINTS
         x = np.zeros((n, MAX_FREE, 3), np.float64)
         k = int(self.surface.n_free)
         if k:
@@ -551,6 +568,7 @@ class LanderIntegrator:
                 if self.ground_on[i] and gn > 0.0:
                     nrm = self._grounds[i].normal
                     sink = (self._free_masses * gn / nrm.stiffness) ** (1.0 / nrm.exponent)
+                    sink[self._free_mesh] = 0.0  # a mesh rests on several points: starts touching
                     x[i, :k] += sink[:, None] * (g / gn)[None, :]
 
         def z(size, dtype):
@@ -562,7 +580,10 @@ class LanderIntegrator:
                     fb_f=z(nf, wp.vec3), fb_t=z(nf, wp.vec3), fb_contact=z(nf, int), fb_vimpact=z(nf, float),
                     fb_pad_contact=z(npf, int), fb_pad_vimpact=z(npf, float), fb_pad_fd=z(npf, wp.vec3),
                     fb_pad_ft=z(npf, wp.vec3), fb_pad_arm=z(npf, wp.vec3), fb_max_disp=z(nf, float),
-                    fb_max_speed=z(nf, float), fb_max_force=z(nf, float))
+                    fb_max_speed=z(nf, float), fb_max_force=z(nf, float),
+                    fb_q=wp.array(np.tile([0.0, 0.0, 0.0, 1.0], (nf, 1)).astype(np.float32), dtype=wp.quat, device=d),
+                    fb_L=z(nf, wp.vec3), fb_npts=z(nf, int), fb_pt_contact=z(npt, int), fb_pt_vimpact=z(npt, float),
+                    fb_pt_fd=z(npt, wp.vec3), fb_pt_ft=z(npt, wp.vec3), fb_pt_arm=z(npt, wp.vec3))
 
     # -- stepping ----------------------------------------------------------------------
     def advance(self, state: LanderState, duration: float, n_substeps: int | None = None,

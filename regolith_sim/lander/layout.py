@@ -5,7 +5,7 @@ Flat indexing (every per-leg / per-node / per-member array of a batch of ``n`` l
 leg ``li = i * MAX_LEGS + k``, node ``2 * li + {0 knee, 1 pad}``, member
 ``li * N_MEMBERS + m`` with ``m`` in :data:`MEMBER_UPPER` ... :data:`MEMBER_SECONDARY2`;
 free body ``fi = i * MAX_FREE + b`` (the surface's free spheres, each lander its own copy),
-pad-body pair ``li * MAX_FREE + b``.
+pad-body pair ``li * MAX_FREE + b``, contact point ``fi * MAX_POINTS + c``.
 
 The kernel :func:`regolith_sim.lander.dynamics.advance_kernel` takes seven arguments, each a
 struct (or an array of one) whose fields are named like the
@@ -33,13 +33,14 @@ from typing import Any
 import warp as wp
 
 from regolith_sim.contact.rigid_ground import GroundParams
-from regolith_sim.contact.surface import MAX_FREE_BODIES, SurfaceParams
+from regolith_sim.contact.surface import MAX_FREE_BODIES, MAX_FREE_POINTS, SurfaceParams
 
 from .strut_params import StrutParams
 
 MAX_LEGS = 4
 N_MEMBERS = 4  # upper, primary, secondary1, secondary2
 MAX_FREE = MAX_FREE_BODIES  # free bodies (loose boulders) per lander
+MAX_POINTS = MAX_FREE_POINTS  # ground-contact points of a free mesh body
 MEMBER_UPPER = 0
 MEMBER_PRIMARY = 1
 MEMBER_SECONDARY1 = 2
@@ -110,6 +111,8 @@ class StateArrays:
     fb_home: wp.array(dtype=wp.vec3)  # (n MAX_FREE,) m, centre at the start (the reference of the displacement)
     fb_v: wp.array(dtype=wp.vec3)  # (n MAX_FREE,) m/s
     fb_w: wp.array(dtype=wp.vec3)  # (n MAX_FREE,) rad/s, angular velocity
+    fb_q: wp.array(dtype=wp.quat)  # (n MAX_FREE,) attitude (x, y, z, w), body -> frame (identity at the start)
+    fb_L: wp.array(dtype=wp.vec3)  # (n MAX_FREE,) kg m^2/s, angular momentum about the centre of mass (mesh bodies)
     fb_dx: wp.array(dtype=wp.vec3)  # (n MAX_FREE,) m, increments within a call (scratch)
     fb_dv: wp.array(dtype=wp.vec3)  # (n MAX_FREE,) m/s, increments within a call (scratch)
     fb_f: wp.array(dtype=wp.vec3)  # (n MAX_FREE,) N, force at one sub-step (scratch)
@@ -121,6 +124,12 @@ class StateArrays:
     fb_pad_fd: wp.array(dtype=wp.vec3)  # (n MAX_LEGS MAX_FREE,) N, damping part of the force on the pad (scratch)
     fb_pad_ft: wp.array(dtype=wp.vec3)  # (n MAX_LEGS MAX_FREE,) N, friction part of it (scratch)
     fb_pad_arm: wp.array(dtype=wp.vec3)  # (n MAX_LEGS MAX_FREE,) m, body centre -> contact point (scratch)
+    fb_npts: wp.array(dtype=int)  # (n MAX_FREE,) contact points of a mesh body on the ground at the last sub-step
+    fb_pt_contact: wp.array(dtype=int)  # (n MAX_FREE MAX_POINTS,) 1 while the point touches the ground
+    fb_pt_vimpact: wp.array(dtype=float)  # (n MAX_FREE MAX_POINTS,) m/s, its normal speed at the last impact
+    fb_pt_fd: wp.array(dtype=wp.vec3)  # (n MAX_FREE MAX_POINTS,) N, damping part of the ground force (scratch)
+    fb_pt_ft: wp.array(dtype=wp.vec3)  # (n MAX_FREE MAX_POINTS,) N, friction part of it (scratch)
+    fb_pt_arm: wp.array(dtype=wp.vec3)  # (n MAX_FREE MAX_POINTS,) m, centre of mass -> point (scratch)
 
 
 # ------------------------------------------------------------------------- outputs

@@ -39,8 +39,15 @@ _CHANNELS = ("t_end", "duration", "axial", "bend", "pad_f")
 
 
 def boulder_columns(n_free: int) -> list[str]:
-    """Time-series columns of ``n_free`` free boulders (true frame): centre (m) and speed (m/s)."""
-    return [f"boulder{j}_{c}" for j in range(1, n_free + 1) for c in ("x_m", "y_m", "z_m", "speed_mps")]
+    """Time-series columns of ``n_free`` free boulders (true frame): centre of mass (m),
+    speed (m/s) and the angle it has turned through from its start (deg)."""
+    return [f"boulder{j}_{c}" for j in range(1, n_free + 1)
+            for c in ("x_m", "y_m", "z_m", "speed_mps", "rotation_deg")]
+
+
+def _turned_deg(q: np.ndarray) -> float:
+    """deg, the rotation angle of the unit quaternion ``q`` (x, y, z, w)."""
+    return float(np.degrees(2.0 * math.atan2(float(np.linalg.norm(q[:3])), abs(float(q[3])))))
 
 
 def record_capacity(sample_rate: float, window: float) -> int:
@@ -324,6 +331,7 @@ class Recorder:
                 for a, val in zip("xyz", R_st @ fb["x"][i, j]):
                     row[p + f"{a}_m"] = val
                 row[p + "speed_mps"] = float(np.linalg.norm(fb["v"][i, j]))
+                row[p + "rotation_deg"] = _turned_deg(fb["q"][i, j])
         row["stability_margin_m"] = margin_contact
         row["energy_kinetic_J"] = ke
         row["energy_potential_J"] = pe_g - self.pe0 + el
@@ -336,8 +344,9 @@ class Recorder:
 
     def free_boulder_summary(self, state: LanderState) -> list[dict[str, Any]]:
         """Per free boulder (true frame): its ``[[boulders]]`` index, mass, start and final
-        centre (m), final speed (m/s), largest displacement from the start (m), largest
-        speed (m/s) and largest pad force on it (N)."""
+        centre of mass (m), final speed (m/s), the angle it has turned through (deg),
+        largest displacement from the start (m), largest speed (m/s) and largest pad force
+        on it (N)."""
         surf = self.placement.surface
         R_st = self.placement.R_ts.T
         fb = state.free_bodies(self._free)
@@ -349,6 +358,7 @@ class Recorder:
                         "initial_position_m": (R_st @ fb["home"][i, j]).tolist(),
                         "final_position_m": (R_st @ fb["x"][i, j]).tolist(),
                         "final_speed_mps": float(np.linalg.norm(fb["v"][i, j])),
+                        "final_rotation_deg": _turned_deg(fb["q"][i, j]),
                         "max_displacement_m": float(fb["max_disp"][i, j]),
                         "max_speed_mps": float(fb["max_speed"][i, j]),
                         "max_pad_force_N": float(fb["max_force"][i, j])})

@@ -12,9 +12,13 @@ A mesh is sampled onto a height grid over its bounding rectangle (node spacing a
 ``spacing``) with vertical rays (Warp mesh queries on the CPU):
 the topmost surface above each node, so overhangs are filled. A boulder is a sphere or a
 closed mesh (a signed-distance grid); it is placed with its lowest point ``embedment``
-below the ground at ``position``. A free boulder (``fixed = false``: a sphere resting on
-the ground, rigid-ground cases only) is kept apart (:attr:`TerrainSurface.free`): the
-lander kernel moves it (:mod:`regolith_sim.lander.free_body`). The device form is a
+below the ground at ``position``. A free boulder (``fixed = false``: a sphere or a closed
+mesh resting on the ground, rigid-ground cases only) is kept apart
+(:attr:`TerrainSurface.free`): the lander kernel moves it
+(:mod:`regolith_sim.lander.free_body`); a mesh's mass properties (uniform density) come
+from trimesh, its contact points are the vertices of its convex hull (thinned to
+:data:`~regolith_sim.contact.surface.MAX_FREE_POINTS` by farthest-point sampling, the
+lowest kept). The device form is a
 :class:`~regolith_sim.contact.surface.SurfaceParams` (:meth:`TerrainSurface.params`).
 """
 
@@ -41,8 +45,9 @@ from regolith_sim.config.terrain import Terrain, load_terrain, terrain_path
 from regolith_sim.contact.surface import (
     BODY_SPHERE,
     MAX_FREE_BODIES,
+    MAX_FREE_POINTS,
     BodySpec,
-    FreeSphereSpec,
+    FreeBodySpec,
     catmull_rom,
     evaluate_surface,
     make_surface_params,
@@ -72,8 +77,9 @@ class TerrainSurface:
     ``heights`` (nx, ny) at ``origin + (i dx, j dy)`` or None (the plane z = 0);
     ``bodies`` the fixed boulders as :class:`~regolith_sim.contact.surface.BodySpec`;
     ``meshes`` their closed meshes (a sphere: None) placed in the frame; ``free`` the free
-    boulders (:class:`~regolith_sim.contact.surface.FreeSphereSpec`, at their start) and
-    ``free_index`` their indices in the terrain file's ``[[boulders]]``; ``source`` the
+    boulders (:class:`~regolith_sim.contact.surface.FreeBodySpec`, at their start),
+    ``free_index`` their indices in the terrain file's ``[[boulders]]``, ``free_start``
+    and ``free_meshes`` the same at their start as fixed bodies and meshes; ``source`` the
     terrain file; ``digest`` a hash of the inputs (files included)."""
 
     heights: np.ndarray | None
@@ -83,8 +89,10 @@ class TerrainSurface:
     meshes: list[trimesh.Trimesh | None]
     source: str
     digest: str
-    free: list[FreeSphereSpec] = field(default_factory=list)
+    free: list[FreeBodySpec] = field(default_factory=list)
     free_index: list[int] = field(default_factory=list)
+    free_start: list[BodySpec] = field(default_factory=list)  # the free boulders at their start, as fixed bodies
+    free_meshes: list[trimesh.Trimesh | None] = field(default_factory=list)  # placed at the start (a sphere: None)
     _params: dict = field(default_factory=dict, repr=False)
 
     # -- geometry on the host --------------------------------------------------------
@@ -121,7 +129,7 @@ class TerrainSurface:
         if sf is None:
             bodies, free = list(self.bodies), list(self.free)
             if frozen:
-                bodies += [BodySpec(BODY_SPHERE, np.asarray(f.centre, dtype=np.float64), f.radius) for f in free]
+                bodies += list(self.free_start)
                 free = []
             if not ground:
                 sf = make_surface_params(ground="none", bodies=bodies, device=device, free=free)
@@ -332,21 +340,84 @@ def _boulder(b: Boulder, k: int, ground: TerrainSurface, source: str | None) -> 
     return sample_mesh_sdf(v, np.asarray(placed.faces), cell, margin), placed
 
 
-def _free_on_ground(body: BodySpec, mass: float, surf: TerrainSurface) -> FreeSphereSpec:
+def _static_surface(surf: TerrainSurface):
+    """The ground and the fixed boulders so far on the CPU (None on the bare plane)."""
+    if not surf.bodies and surf.heights is None:
+        return None
+    if surf.heights is None:
+        return make_surface_params(ground="plane", bodies=surf.bodies, device="cpu")
+    return make_surface_params(surf.heights, surf.origin, surf.spacing, surf.bodies, device="cpu")
+
+
+def _lift_to_touch(points: np.ndarray, surf: TerrainSurface) -> float:
+    """m along z that puts the lowest of ``points`` (k, 3) on the ground and the fixed
+    boulders so far (a few fixed-point steps; exact on a plane)."""
+    sf = _static_surface(surf)
+    dz = 0.0
+    if sf is None:
+        return -float(points[:, 2].min())
+    for _ in range(20):
+        d, _n = evaluate_surface(sf, points + np.array([0.0, 0.0, dz]))
+        gap = float(d.min())
+        if abs(gap) < 1.0e-7:
+            break
+        dz -= gap
+    return dz
+
+
+def _free_on_ground(body: BodySpec, mass: float, surf: TerrainSurface) -> tuple[FreeBodySpec, BodySpec]:
     """A free sphere touching the ground (and the fixed boulders so far) from above: its
-    centre raised along z until its distance to that surface is its radius (a few fixed-
-    point steps; exact on a plane)."""
+    centre raised along z until its distance to that surface is its radius; and the same
+    as a fixed body."""
     c = np.asarray(body.centre, dtype=np.float64).copy()
-    if surf.bodies or surf.heights is not None:
-        sf = make_surface_params(ground="plane", bodies=surf.bodies, device="cpu") if surf.heights is None else \
-            make_surface_params(surf.heights, surf.origin, surf.spacing, surf.bodies, device="cpu")
+    sf = _static_surface(surf)
+    if sf is not None:
         for _ in range(20):
             d, _n = evaluate_surface(sf, c[None, :])
             gap = float(d[0]) - body.radius
             if abs(gap) < 1.0e-7:
                 break
             c[2] -= gap
-    return FreeSphereSpec(c, float(body.radius), float(mass))
+    return FreeBodySpec(c, float(body.radius), float(mass)), BodySpec(BODY_SPHERE, c, float(body.radius))
+
+
+def _thin(points: np.ndarray, k: int) -> np.ndarray:
+    """At most ``k`` of ``points`` (n, 3) by farthest-point sampling from the lowest one."""
+    if len(points) <= k:
+        return points
+    chosen = [int(np.argmin(points[:, 2]))]
+    dist = np.linalg.norm(points - points[chosen[0]], axis=1)
+    while len(chosen) < k:
+        j = int(np.argmax(dist))
+        chosen.append(j)
+        dist = np.minimum(dist, np.linalg.norm(points - points[j], axis=1))
+    return points[np.array(chosen)]
+
+
+def _free_mesh(b: Boulder, body: BodySpec, placed: trimesh.Trimesh, surf: TerrainSurface
+               ) -> tuple[FreeBodySpec, BodySpec, trimesh.Trimesh]:
+    """A free mesh boulder of uniform density resting on the ground: its mass, centre of
+    mass and inertia (trimesh), its distance field in the body frame (origin at the centre
+    of mass, the frame's axes), its contact points (convex-hull vertices); and the same at
+    its start as a fixed body and a mesh."""
+    volume = float(placed.volume)
+    mass = b.free_mass(volume)
+    com = np.asarray(placed.center_mass, dtype=np.float64)
+    inertia = np.asarray(placed.moment_inertia, dtype=np.float64) * (mass / float(placed.mass))
+    v = np.asarray(placed.vertices, dtype=np.float64)
+    hull = np.asarray(placed.convex_hull.vertices, dtype=np.float64)
+    dz = _lift_to_touch(hull, surf)
+    shift = np.array([0.0, 0.0, dz])
+    points = _thin(hull - com, MAX_FREE_POINTS)
+    ext = float(np.max(v.max(axis=0) - v.min(axis=0)))
+    cell = ext / 32.0
+    shape = sample_mesh_sdf(v - com, np.asarray(placed.faces), cell, max(0.2, 3.0 * cell))
+    radius = float(np.max(np.linalg.norm(v - com, axis=1)))
+    spec = FreeBodySpec(com + shift, radius, mass, shape=shape, inertia=inertia, points=points)
+    start = BodySpec(body.kind, np.asarray(body.centre) + shift, body.radius, sdf=body.sdf,
+                     lo=np.asarray(body.lo) + shift, cell=body.cell)
+    moved = trimesh.Trimesh(vertices=v + shift, faces=np.asarray(placed.faces), process=False)
+    return spec, start, moved
 
 
 # ----------------------------------------------------------------------------- building
@@ -405,7 +476,13 @@ def terrain_surface(terrain: Terrain, source: str | None = None, allow_free: boo
             if len(surf.free) >= MAX_FREE_BODIES:
                 raise _err(f"{len(surf.free) + 1} free boulders (allowed: at most {MAX_FREE_BODIES}; fixed = true "
                            f"for the others)", f"boulders[{k}].fixed", source)
-            surf.free.append(_free_on_ground(body, b.free_mass(), surf))
+            if mesh is None:
+                spec, start = _free_on_ground(body, b.free_mass(), surf)
+            else:
+                spec, start, mesh = _free_mesh(b, body, mesh, surf)
+            surf.free.append(spec)
+            surf.free_start.append(start)
+            surf.free_meshes.append(mesh)
             surf.free_index.append(k)
             continue
         surf.bodies.append(body)

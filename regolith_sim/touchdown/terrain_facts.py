@@ -28,8 +28,9 @@ def _describe(surf: TerrainSurface) -> list[str]:
         lines.append(f"#   boulder {k}: {what}, centre ({c[0]:.4g}, {c[1]:.4g}, {c[2]:.4g}) m, radius {b.radius:.4g} m")
     for k, f in zip(surf.free_index, surf.free):
         c = f.centre
-        lines.append(f"#   boulder {k}: free sphere (rigid ground only), centre ({c[0]:.4g}, {c[1]:.4g}, {c[2]:.4g}) m, "
-                     f"radius {f.radius:.4g} m, {f.mass:.4g} kg")
+        what = "mesh" if f.is_mesh else "sphere"
+        lines.append(f"#   boulder {k}: free {what} (rigid ground only), centre of mass ({c[0]:.4g}, {c[1]:.4g}, "
+                     f"{c[2]:.4g}) m, radius {f.radius:.4g} m, {f.mass:.4g} kg")
     return lines
 
 

@@ -56,8 +56,6 @@ def test_topography_keys_and_files(tmp_path):
         ('[topography]\nkind = "height_map"\nfile = "nope.npy"\nspacing = 0.1\n', "topography.file", "not found"),
         (MAP.replace("0.1", "-1.0"), "topography.spacing", "out of range"),
         (MAP + 'offset = [1.0, 0.0, 0.0]\n', "topography", "applies to a mesh"),
-        ('[[boulders]]\nshape = "mesh"\nfile = "rock.stl"\nposition = [0.0, 0.0]\nfixed = false\n', "boulders[0]",
-         "fixed: a free boulder must be a sphere"),
         (FREE + 'embedment = 0.05\n', "boulders[0]", "a free boulder rests on the ground"),
         (FREE + 'density = 50.0\n', "boulders[0]", "density: 50.0 kg/m^3 is out of range (allowed: 100 <= density"),
         (FREE + 'mass = 0.0\n', "boulders[0]", "mass: 0.0 kg is out of range"),

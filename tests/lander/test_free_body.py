@@ -1,16 +1,19 @@
 """Free bodies of the rigid ground in the lander kernel (lander/free_body.py): a loose
 solid sphere dropped on the ground comes to rest on it, one at rest stays at rest, a pad
 striking it sideways hands over momentum (and the energy ledger closes), batch landers
-each move their own copy, and a free body nobody touches leaves the lander bit for bit."""
+each move their own copy, and a free body nobody touches leaves the lander bit for bit;
+a free mesh (a cube) lands flat and rests, and takes the pad's momentum."""
 
 from __future__ import annotations
 
 import numpy as np
+import pytest
+import trimesh
 import warp as wp
 
 from regolith_sim.config.lander import load_lander
 from regolith_sim.contact import make_friction_params, make_ground_params, make_normal_params
-from regolith_sim.contact.surface import FreeSphereSpec, make_surface_params
+from regolith_sim.contact.surface import FreeBodySpec, FreeSphereSpec, make_surface_params, sample_mesh_sdf
 from regolith_sim.lander.build import build_model
 from regolith_sim.lander.dynamics import MAX_LEGS, LanderIntegrator, LanderState
 
@@ -41,14 +44,19 @@ def closure(state: LanderState, e0: float, i: int = 0) -> float:
 
 
 def momentum(state: LanderState, i: int = 0) -> np.ndarray:
-    """kg m/s of lander i's body, knees, pads and its free body 0."""
+    """kg m/s of lander i's body, knees, pads and its free body 0 (the 38 kg sphere)."""
+    return momentum_of(state, M, i)
+
+
+def momentum_of(state: LanderState, mass: float, i: int = 0) -> np.ndarray:
+    """kg m/s of lander i's body, knees, pads and its free body 0 of ``mass`` kg."""
     p = MODEL.body_mass * state.body_v.numpy()[i].astype(np.float64)
     nv = state.node_v.numpy().reshape(state.n, MAX_LEGS, 2, 3)[i].astype(np.float64)
     for k, leg in enumerate(MODEL.legs):
         p = p + leg.pad_mass * nv[k, 1]
         if not leg.knee_at_pad:
             p = p + leg.knee_mass * nv[k, 0]
-    return p + M * state.free_bodies(1)["v"][i, 0]
+    return p + mass * state.free_bodies(1)["v"][i, 0]
 
 
 def far_lander(integ: LanderIntegrator) -> LanderState:
@@ -152,3 +160,95 @@ def test_untouched_free_body_leaves_the_lander_bit_for_bit():
     assert runs[0].pad_max_pen.numpy().max() > 0.0  # the pads touched down
     for name in names:
         assert np.array_equal(getattr(runs[0], name).numpy(), getattr(runs[1], name).numpy()), name
+
+
+# ----------------------------------------------------------------------------- mesh bodies
+def cube_spec(side: float, centre, mass: float) -> FreeBodySpec:
+    """A free cube (a closed mesh) of ``side`` m about ``centre``: its distance field in
+    the body frame, inertia m s^2 / 6, contact points its 8 corners."""
+    tm = trimesh.creation.box(extents=(side, side, side))
+    shape = sample_mesh_sdf(tm.vertices, tm.faces, side / 32.0, 0.2)
+    return FreeBodySpec(np.asarray(centre, float), float(np.sqrt(3.0) * side / 2.0), mass, shape=shape,
+                        inertia=np.eye(3) * mass * side**2 / 6.0, points=np.asarray(tm.convex_hull.vertices))
+
+
+def mesh_integrator(specs, gravity=(0.0, 0.0, -1.62), mu: float = 0.5):
+    sf = make_surface_params(ground="plane", free=specs, device="cpu")
+    return LanderIntegrator(MODEL, ground=ground(mu), gravity=gravity, surface=sf, device="cpu")
+
+
+def test_dropped_cube_lands_flat_and_rests():
+    """A 0.25 m cube (2700 kg/m^3, 42.2 kg) dropped 0.05 m onto the plane, tilted 5° about
+    x: it lands on an edge, tips onto its face and rests on its four corners at z = s/2
+    less the static sink of a quarter of its weight on each, and the ledger closes."""
+    side, mass = 0.25, 2700.0 * 0.25**3
+    err, fb = [], None
+    for free in (False, True):
+        specs = [cube_spec(side, [0.0, 0.0, side / 2 + 0.05], mass)] if free else []
+        integ = mesh_integrator(specs)
+        st = far_lander(integ)
+        if free:  # tilt the cube by 5 deg about x: its attitude and its start quaternion
+            a = np.radians(5.0)
+            st.fb_q.assign(np.tile([np.sin(a / 2), 0.0, 0.0, np.cos(a / 2)], (st.fb_q.shape[0], 1)).astype(np.float32))
+        en = st.energy.numpy()[0].astype(np.float64)
+        e0 = float(en[:3].sum())
+        for _ in range(150):
+            integ.advance(st, 0.01)
+        err.append(closure(st, e0))
+        fb = st.free_bodies(1) if free else fb
+    z = fb["x"][0, 0, 2]
+    sink = (mass * 1.62 / 4.0 / K) ** (1.0 / EXP)  # m, a quarter of the weight on each corner: 2.2e-6
+    assert abs(z - (side / 2 - sink)) < 0.1 * sink  # measured 3.5e-9 m from it (sink 2.35e-6 m)
+    q = fb["q"][0, 0]
+    tilt = np.degrees(2.0 * np.arccos(min(1.0, abs(q[3]))))
+    assert tilt < 0.05  # flat on its face (measured 0: below float32's resolution of q, 0.04 deg)
+    assert np.linalg.norm(fb["v"][0, 0]) < 1e-5  # measured 5.3e-7 m/s
+    assert 0.01 < fb["x"][0, 0, 1] < 0.04  # tipped over its edge towards +y: measured 0.0249 m
+    assert abs(err[1] - err[0]) < 0.01 * mass * 1.62 * 0.05  # of the 3.42 J it fell; measured 0.016 J (0.48 %)
+
+
+def test_pad_strike_on_a_cube_hands_over_the_momentum():
+    side, mass = 0.25, 2700.0 * 0.25**3
+    probe = mesh_integrator([], gravity=(0.0, 0.0, 0.0), mu=0.0).new_state([0.0, 0.0, 1.0], UP, [0.0, 0.0, 0.0])
+    pad = probe.pad_positions()[0, 0]
+    reach = MODEL.legs[0].pad_reach
+    integ = mesh_integrator([cube_spec(side, [pad[0] + reach + side / 2 + 0.005, pad[1] + 0.03, side / 2], mass)],
+                            gravity=(0.0, 0.0, 0.0), mu=0.0)
+    st = integ.new_state([0.0, 0.0, 1.0 + side / 2 - pad[2]], UP, [1.0, 0.0, 0.0])
+    p0 = momentum_of(st, mass)
+    en = st.energy.numpy()[0].astype(np.float64)
+    e0 = float(en[:3].sum())
+    worst = 0.0
+    for _ in range(40):
+        integ.advance(st, 0.001)
+        worst = max(worst, float(np.abs(momentum_of(st, mass)[:2] - p0[:2]).max()))
+    fb = st.free_bodies(1)
+    assert 1.0 < fb["v"][0, 0, 0] < 1.3  # measured 1.102 m/s (1.166 struck through its centre)
+    # struck 3 cm off its centre: it spins about z with the impulse's moment, m v dy / I (the
+    # contact slides along the face as it turns): measured 3.06 rad/s, 0.964 of 3.17
+    w_z = fb["w"][0, 0, 2] / (0.03 * mass * fb["v"][0, 0, 0] / (mass * side**2 / 6.0))
+    assert 0.92 < w_z < 1.0
+    assert worst < 1.0e-6 * p0[0]  # measured 3.9e-5 kg m/s of 311 (1.2e-7)
+    assert abs(closure(st, e0)) < 0.002 * e0  # measured 0.057 J of 155 J (0.037 %)
+
+
+def test_sliding_block_decelerates_at_mu_g():
+    """A 0.30 x 0.30 x 0.20 m block (48.6 kg) sliding at 0.8 m/s on its four bottom
+    corners (Coulomb µ = 0.5): its speed falls at µ g = 0.81 m/s^2, it does not turn."""
+    tm = trimesh.creation.box(extents=(0.3, 0.3, 0.2))
+    mass = 2700.0 * 0.018
+    spec = FreeBodySpec(np.array([0.0, 0.0, 0.1]), float(np.linalg.norm([0.15, 0.15, 0.1])), mass,
+                        shape=sample_mesh_sdf(tm.vertices, tm.faces, 0.3 / 32.0, 0.2),
+                        inertia=np.asarray(tm.moment_inertia) * mass / tm.mass,
+                        points=np.asarray(tm.convex_hull.vertices))
+    integ = mesh_integrator([spec])
+    st = far_lander(integ)
+    st.fb_v.assign(np.tile([0.8, 0.0, 0.0], (st.fb_v.shape[0], 1)).astype(np.float32))
+    integ.advance(st, 0.1)
+    v1 = st.free_bodies(1)["v"][0, 0, 0]
+    integ.advance(st, 0.5)
+    fb = st.free_bodies(1)
+    decel = (v1 - fb["v"][0, 0, 0]) / 0.5
+    assert decel == pytest.approx(0.5 * 1.62, rel=2e-3)  # measured 0.81027 (0.03 %)
+    assert st.fb_npts.numpy()[0] == 4  # on its four bottom corners
+    assert np.abs(fb["w"][0, 0]).max() < 1e-4 and abs(fb["v"][0, 0, 1]) < 1e-6  # measured 4.5e-6 rad/s, 0

@@ -1,7 +1,7 @@
 """A touchdown on a loose boulder (cases/examples/boulder_free_rigid.toml): Leg 1's pad
 comes down on the flank of a free 30 cm sphere and pushes it aside; the boulder's track is
-in the time series and the summary, the energy closes; an MPM case refuses free boulders
-in one line."""
+in the time series and the summary, the energy closes; the same with a loose block (a
+mesh); an MPM case refuses free boulders in one line."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ import json
 
 import numpy as np
 import pytest
+import trimesh
 import warp as wp
 
 from regolith_sim.cli import main as cli_main
@@ -59,3 +60,29 @@ def test_mpm_case_refuses_a_free_boulder(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "boulders[0].fixed: a free boulder moves on rigid ground only" in err[0] \
         and "allowed: fixed = true on MPM soil" in err[0], err
+
+
+def test_pad_pushes_a_loose_mesh_boulder(tmp_path):
+    """The example with the sphere replaced by a loose 0.30 x 0.30 x 0.20 m block (a
+    closed STL, 48.6 kg of basalt) resting on the ground, its inner top edge 2 cm outboard
+    of Leg 1's pad, which comes down on that edge: its mass properties from the mesh, its
+    start on the ground, pushed aside and tipped, the energy closes."""
+    trimesh.creation.box(extents=(0.3, 0.3, 0.2)).export(tmp_path / "block.stl")
+    text = (TERRAINS / "boulder_30cm_free.toml").read_text().replace(
+        'shape = "sphere"\ndiameter = 0.30            # m', 'shape = "mesh"\nfile = "block.stl"').replace(
+        "position = [-1.3, 0.0]", "position = [-1.37, 0.0]")
+    (tmp_path / "boulder_30cm_free.toml").write_text(text)
+    src = (CASES / "examples" / "boulder_free_rigid.toml").read_text()
+    (tmp_path / "c.toml").write_text(src.replace('terrain = "boulder_30cm_free"', 'terrain = "boulder_30cm_free.toml"'))
+    case = short(load_case(tmp_path / "c.toml"), 0.15)
+    res = run_rigid_case(case, out_dir=tmp_path / "out", progress=False)
+    (b,) = res.summary["free_boulders"]
+    assert b["mass_kg"] == pytest.approx(2700.0 * 0.3 * 0.3 * 0.2, rel=1e-6)
+    assert np.allclose(b["initial_position_m"], [-1.37, 0.0, 0.1], atol=1e-6)  # its centre of mass, on the ground
+    # pushed outward: it slides (decelerating at µ g) without tipping: measured 0.104 m by 0.15 s
+    # (x = -1.4743), 0.893 m/s at most, 0.805 at 0.15 s, turned 2e-4 deg, by up to 46.2 kN
+    assert 0.09 < b["max_displacement_m"] < 0.12 and -1.49 < b["final_position_m"][0] < -1.46
+    assert 0.8 < b["max_speed_mps"] < 1.0 and b["final_rotation_deg"] < 0.01
+    assert res.summary["energy"]["closure_error_rel"] < 0.01  # measured 8.2e-4
+    ts = read_timeseries_csv(tmp_path / "out" / "timeseries.csv")
+    assert np.isfinite(ts["boulder1_rotation_deg"]).all()
