@@ -65,7 +65,7 @@ def main() -> int:
     a2 = a3.twinx()
     a2.plot(t, np.hypot(ts["leg1_pad_fx_N"], ts["leg1_pad_fz_N"]) / 1e3, color="0.5", lw=0.8)
     a2.set_ylabel("Leg 1 pad force, 1 ms means (kN)", color="0.4")
-    save_png(fig, a.out)
+    save_png(fig, a.out, dpi=90)
     print(a.out)
     return 0
 
