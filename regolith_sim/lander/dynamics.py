@@ -554,12 +554,14 @@ class LanderIntegrator:
         """The ``fb_*`` arrays of a new state: every lander's free bodies at rest at their
         start centres (the surface's ``free``, which touch the ground), lowered along
         gravity by the static penetration of their weight under the lander's normal law,
-        ``(m |g| / K)^(1/n)``."""
+        ``(m |g| / K)^(1/n)``. Without free bodies (or without a mesh among them, for the
+        contact-point arrays) the arrays hold one element, which the kernel never reads."""
         d = self.device
         n = self.n
-        nf, npf, npt = n * MAX_FREE, n * MAX_LEGS * MAX_FREE, n * MAX_FREE * MAX_POINTS
-        x = np.zeros((n, MAX_FREE, 3), np.float64)
         k = int(self.surface.n_free)
+        nf, npf = (n * MAX_FREE, n * MAX_LEGS * MAX_FREE) if k else (1, 1)
+        npt = n * MAX_FREE * MAX_POINTS if bool(self._free_mesh.any()) else 1
+        x = np.zeros((n, MAX_FREE, 3) if k else (1, 1, 3), np.float64)
         if k:
             x[:, :k] = self.surface.free.numpy()["centre"][:k].astype(np.float64)
             for i in range(n):
