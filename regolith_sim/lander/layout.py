@@ -3,7 +3,9 @@ the lander kernel.
 
 Flat indexing (every per-leg / per-node / per-member array of a batch of ``n`` landers):
 leg ``li = i * MAX_LEGS + k``, node ``2 * li + {0 knee, 1 pad}``, member
-``li * N_MEMBERS + m`` with ``m`` in :data:`MEMBER_UPPER` ... :data:`MEMBER_SECONDARY2`.
+``li * N_MEMBERS + m`` with ``m`` in :data:`MEMBER_UPPER` ... :data:`MEMBER_SECONDARY2`;
+free body ``fi = i * MAX_FREE + b`` (the surface's free spheres, each lander its own copy),
+pad-body pair ``li * MAX_FREE + b``, contact point ``fi * MAX_POINTS + c``.
 
 The kernel :func:`regolith_sim.lander.dynamics.advance_kernel` takes seven arguments, each a
 struct (or an array of one) whose fields are named like the
@@ -31,21 +33,23 @@ from typing import Any
 import warp as wp
 
 from regolith_sim.contact.rigid_ground import GroundParams
-from regolith_sim.contact.surface import SurfaceParams
+from regolith_sim.contact.surface import MAX_FREE_BODIES, MAX_FREE_POINTS, SurfaceParams
 
 from .strut_params import StrutParams
 
 MAX_LEGS = 4
 N_MEMBERS = 4  # upper, primary, secondary1, secondary2
+MAX_FREE = MAX_FREE_BODIES  # free bodies (loose boulders) per lander
+MAX_POINTS = MAX_FREE_POINTS  # ground-contact points of a free mesh body
 MEMBER_UPPER = 0
 MEMBER_PRIMARY = 1
 MEMBER_SECONDARY1 = 2
 MEMBER_SECONDARY2 = 3
 
 # columns of the energy ledger ``OutputArrays.energy`` (n, N_ENERGY), J
-ENERGY_KINETIC = 0  # present kinetic energy of body and nodes
-ENERGY_GRAVITY = 1  # present gravity potential -m g . x
-ENERGY_ELASTIC = 2  # present elastic energy of the members and the ground contact
+ENERGY_KINETIC = 0  # present kinetic energy of body, nodes and free bodies
+ENERGY_GRAVITY = 1  # present gravity potential -m g . x (free bodies included)
+ENERGY_ELASTIC = 2  # present elastic energy of the members and the contacts
 ENERGY_ABSORBED = 3  # cumulative plastic work of the struts (honeycomb crushing)
 ENERGY_STRUT_DAMPING = 4  # cumulative work of the strut and bending damping
 ENERGY_CONTACT_DAMPING = 5  # cumulative work of the ground contact damping
@@ -102,6 +106,30 @@ class StateArrays:
     strut_pt: wp.array(dtype=float)  # (n MAX_LEGS N_MEMBERS,) m, crushed length in tension
     pad_contact: wp.array(dtype=int)  # (n MAX_LEGS,) 1 while the pad touches the rigid ground
     pad_vimpact: wp.array(dtype=float)  # (n MAX_LEGS,) m/s, normal speed at the last impact
+    # free bodies of the surface (lander.free_body), per lander: fi = i MAX_FREE + b
+    fb_x: wp.array(dtype=wp.vec3)  # (n MAX_FREE,) m, centre
+    fb_home: wp.array(dtype=wp.vec3)  # (n MAX_FREE,) m, centre at the start (the reference of the displacement)
+    fb_v: wp.array(dtype=wp.vec3)  # (n MAX_FREE,) m/s
+    fb_w: wp.array(dtype=wp.vec3)  # (n MAX_FREE,) rad/s, angular velocity
+    fb_q: wp.array(dtype=wp.quat)  # (n MAX_FREE,) attitude (x, y, z, w), body -> frame (identity at the start)
+    fb_L: wp.array(dtype=wp.vec3)  # (n MAX_FREE,) kg m^2/s, angular momentum about the centre of mass (mesh bodies)
+    fb_dx: wp.array(dtype=wp.vec3)  # (n MAX_FREE,) m, increments within a call (scratch)
+    fb_dv: wp.array(dtype=wp.vec3)  # (n MAX_FREE,) m/s, increments within a call (scratch)
+    fb_f: wp.array(dtype=wp.vec3)  # (n MAX_FREE,) N, force at one sub-step (scratch)
+    fb_t: wp.array(dtype=wp.vec3)  # (n MAX_FREE,) N m, torque about the centre at one sub-step (scratch)
+    fb_contact: wp.array(dtype=int)  # (n MAX_FREE,) 1 while the body touches the ground
+    fb_vimpact: wp.array(dtype=float)  # (n MAX_FREE,) m/s, normal speed at its last impact on the ground
+    fb_pad_contact: wp.array(dtype=int)  # (n MAX_LEGS MAX_FREE,) 1 while pad and body touch
+    fb_pad_vimpact: wp.array(dtype=float)  # (n MAX_LEGS MAX_FREE,) m/s, approach speed at their last impact
+    fb_pad_fd: wp.array(dtype=wp.vec3)  # (n MAX_LEGS MAX_FREE,) N, damping part of the force on the pad (scratch)
+    fb_pad_ft: wp.array(dtype=wp.vec3)  # (n MAX_LEGS MAX_FREE,) N, friction part of it (scratch)
+    fb_pad_arm: wp.array(dtype=wp.vec3)  # (n MAX_LEGS MAX_FREE,) m, body centre -> contact point (scratch)
+    fb_npts: wp.array(dtype=int)  # (n MAX_FREE,) contact points of a mesh body on the ground at the last sub-step
+    fb_pt_contact: wp.array(dtype=int)  # (n MAX_FREE MAX_POINTS,) 1 while the point touches the ground
+    fb_pt_vimpact: wp.array(dtype=float)  # (n MAX_FREE MAX_POINTS,) m/s, its normal speed at the last impact
+    fb_pt_fd: wp.array(dtype=wp.vec3)  # (n MAX_FREE MAX_POINTS,) N, damping part of the ground force (scratch)
+    fb_pt_ft: wp.array(dtype=wp.vec3)  # (n MAX_FREE MAX_POINTS,) N, friction part of it (scratch)
+    fb_pt_arm: wp.array(dtype=wp.vec3)  # (n MAX_FREE MAX_POINTS,) m, centre of mass -> point (scratch)
 
 
 # ------------------------------------------------------------------------- outputs
@@ -124,6 +152,9 @@ class OutputArrays:
     leg_max_bend: wp.array(dtype=float)  # N m, largest magnitude
     pad_max_force: wp.array(dtype=float)  # (n MAX_LEGS,) N, largest magnitude of pad_force
     energy: wp.array2d(dtype=float)  # (n, N_ENERGY) J, columns ENERGY_*
+    fb_max_disp: wp.array(dtype=float)  # (n MAX_FREE,) m, largest distance of a free body from fb_home
+    fb_max_speed: wp.array(dtype=float)  # (n MAX_FREE,) m/s, largest speed of a free body
+    fb_max_force: wp.array(dtype=float)  # (n MAX_FREE,) N, largest total pad force on a free body
 
 
 @wp.struct

@@ -28,7 +28,8 @@ from . import frames
 from .errors import SimulationError
 from .placement import Placement
 
-__all__ = ["G0", "SAMPLE_RATE_RANGE", "Recorder", "ForceRecord", "record_capacity", "write_outputs"]
+__all__ = ["G0", "SAMPLE_RATE_RANGE", "Recorder", "ForceRecord", "record_capacity", "write_outputs",
+           "boulder_columns"]
 
 G0 = 9.80665  # m/s^2, for accelerations in g
 #: allowed sample rates of the load record, Hz (at least 10 kHz: CFC 180 needs 3 kHz, and
@@ -40,6 +41,18 @@ SETTLE_WINDOW_S = 0.1
 SETTLED_TILT_RATE_DEG_S = 2.0
 SETTLED_SPEED_MPS = 0.05  # m/s, the body's speed under which a stable lander is at rest (settled)
 _CHANNELS = ("t_end", "duration", "axial", "bend", "pad_f")
+
+
+def boulder_columns(n_free: int) -> list[str]:
+    """Time-series columns of ``n_free`` free boulders (true frame): centre of mass (m),
+    speed (m/s) and the angle it has turned through from its start (deg)."""
+    return [f"boulder{j}_{c}" for j in range(1, n_free + 1)
+            for c in ("x_m", "y_m", "z_m", "speed_mps", "rotation_deg")]
+
+
+def _turned_deg(q: np.ndarray) -> float:
+    """deg, the rotation angle of the unit quaternion ``q`` (x, y, z, w)."""
+    return float(np.degrees(2.0 * math.atan2(float(np.linalg.norm(q[:3])), abs(float(q[3])))))
 
 
 def record_capacity(sample_rate: float, window: float) -> int:
@@ -223,10 +236,14 @@ class Recorder:
     _cols: list[str] = field(default_factory=list)
 
     def __post_init__(self):
+        surf = self.placement.surface
+        self._free = len(surf.free) if surf is not None else 0  # free boulders: their columns and summary
+        self._last_state = None  # the state of the last snapshot (not a field: no checkpoint scalar)
         if self.writer is None:
-            self.writer = TimeseriesWriter(self.model.n_legs)
+            self.writer = TimeseriesWriter(self.model.n_legs, extra_columns=boulder_columns(self._free))
 
     def snapshot(self, state: LanderState, t: float, write_row: bool = True) -> dict[str, Any]:
+        self._last_state = state
         i, nl = self.index, self.model.n_legs
         R_st = self.placement.R_ts.T  # slope -> true
         x = state.body_x.numpy()[i].astype(np.float64)
@@ -321,6 +338,14 @@ class Recorder:
                 row[p + f"{s}_force_N"] = sf[k, j]
                 row[p + f"{s}_stroke_m"] = ss[k, j]
                 row[p + f"{s}_energy_J"] = sw[k, j]
+        if self._free:
+            fb = state.free_bodies(self._free)
+            for j in range(self._free):
+                p = f"boulder{j + 1}_"
+                for a, val in zip("xyz", R_st @ fb["x"][i, j]):
+                    row[p + f"{a}_m"] = val
+                row[p + "speed_mps"] = float(np.linalg.norm(fb["v"][i, j]))
+                row[p + "rotation_deg"] = _turned_deg(fb["q"][i, j])
         row["stability_margin_m"] = margin_contact
         row["energy_kinetic_J"] = ke
         row["energy_potential_J"] = pe_g - self.pe0 + el
@@ -330,6 +355,28 @@ class Recorder:
         self.writer.add_row(row)
         self.rows += 1
         return row
+
+    def free_boulder_summary(self, state: LanderState) -> list[dict[str, Any]]:
+        """Per free boulder (true frame): its ``[[boulders]]`` index, mass, start and final
+        centre of mass (m), final speed (m/s), the angle it has turned through (deg),
+        largest displacement from the start (m), largest speed (m/s) and largest pad force
+        on it (N)."""
+        surf = self.placement.surface
+        R_st = self.placement.R_ts.T
+        fb = state.free_bodies(self._free)
+        i = self.index
+        out = []
+        for j, spec in enumerate(surf.free):
+            out.append({"boulder": int(surf.free_index[j]), "mass_kg": float(spec.mass),
+                        "radius_m": float(spec.radius),
+                        "initial_position_m": (R_st @ fb["home"][i, j]).tolist(),
+                        "final_position_m": (R_st @ fb["x"][i, j]).tolist(),
+                        "final_speed_mps": float(np.linalg.norm(fb["v"][i, j])),
+                        "final_rotation_deg": _turned_deg(fb["q"][i, j]),
+                        "max_displacement_m": float(fb["max_disp"][i, j]),
+                        "max_speed_mps": float(fb["max_speed"][i, j]),
+                        "max_pad_force_N": float(fb["max_force"][i, j])})
+        return out
 
     def energy_scale(self) -> float:
         """Initial kinetic energy plus the largest potential energy released, J."""
@@ -435,12 +482,15 @@ class Recorder:
     def summary_extra(self) -> dict[str, Any]:
         """Keys the recorder adds to ``summary.json``: ``rebound_speed_mps``,
         ``final_tilt_rate_deg_s``, ``final_tilt_energy_ratio`` (:meth:`tilt_energy_ratio`; inf
-        is written as null), ``final_speed_mps`` and ``settled`` (:attr:`settled`) and, with a load record, the
+        is written as null), ``final_speed_mps`` and ``settled`` (:attr:`settled`), with free
+        boulders ``free_boulders`` (:meth:`free_boulder_summary`) and, with a load record, the
         ``record`` block."""
         out: dict[str, Any] = {"rebound_speed_mps": self.rebound_speed if self.touched else None,
                                "final_tilt_rate_deg_s": self.final_tilt_rate(),
                                "final_tilt_energy_ratio": self.tilt_energy_ratio() if not self.tipped else None,
                                "final_speed_mps": self.final_speed, "settled": self.settled}
+        if self._free and self._last_state is not None:
+            out["free_boulders"] = self.free_boulder_summary(self._last_state)
         if self.record is not None:
             out["record"] = self.record.info()
         return out
