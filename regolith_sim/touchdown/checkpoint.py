@@ -176,6 +176,8 @@ def lander_arrays(lstate: Any) -> dict[str, np.ndarray]:
 
 def restore_lander(lstate: Any, arrays: dict[str, np.ndarray]) -> None:
     for k in _lander_fields(lstate):
+        if k not in arrays and k.startswith("fb_") and lstate.fb_x.shape[0] == 1:
+            continue  # a checkpoint from before free boulders: none here, the placeholder arrays stay
         if k not in arrays:
             raise ConfigError(f"the checkpoint has no lander field {k!r} (allowed: a complete checkpoint)",
                               field="resume")
