@@ -85,8 +85,9 @@ SUMMARY_COLUMNS = ["case", "status", "mode", "vertical_speed_mps", "horizontal_s
 LEG_COLUMNS = ["max_axial_compression_N", "max_axial_compression_CFC180_N", "max_abs_bending_moment_Nm",
                "max_abs_bending_moment_CFC180_Nm", "max_pad_force_N", "max_pad_force_CFC180_N",
                "max_penetration_m", "max_sliding_m", "max_stroke_m"]
-SUMMARY_TAIL = ["max_body_acceleration_g", "rebound_speed_mps", "stable", "tipped", "min_stability_margin_m",
-                "final_tilt_deg", "record_sample_rate_Hz", "steps", "wall_time_s", "error"]
+SUMMARY_TAIL = ["max_body_acceleration_g", "rebound_speed_mps", "stable", "tipped", "settled", "min_stability_margin_m",
+                "final_tilt_deg", "final_tilt_rate_deg_s", "final_speed_mps", "record_sample_rate_Hz", "steps",
+                "wall_time_s", "error"]
 
 
 # --------------------------------------------------------------------------- devices
