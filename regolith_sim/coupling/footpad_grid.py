@@ -51,6 +51,9 @@ SHAPE_SPHERE_SEGMENT = 0
 SHAPE_FLAT_DISC = 1
 
 
+wp.set_module_options({"enable_backward": False})  # never differentiated: no adjoint code
+
+
 @wp.struct
 class PadGeom:
     """Footpad geometry (m)."""

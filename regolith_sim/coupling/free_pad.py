@@ -25,6 +25,9 @@ import warp as wp
 __all__ = ["FreePad"]
 
 
+wp.set_module_options({"enable_backward": False})  # never differentiated: no adjoint code
+
+
 @wp.kernel
 def _advance_kernel(
     x: wp.array(dtype=wp.vec3),

@@ -115,6 +115,9 @@ SHAPE_MESH = 5
 SHAPE_NAMES = ("sphere_segment", "flat_disc", "sphere", "cylinder", "cone", "mesh")
 
 
+wp.set_module_options({"enable_backward": False})  # never differentiated: no adjoint code
+
+
 @wp.struct
 class ContactShape:
     """A rigid body's geometry in its body frame (m): origin at the lowest point ``b``,

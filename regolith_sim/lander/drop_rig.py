@@ -63,6 +63,9 @@ NPK = len(PEAKS)
 TYRE_LAWS = {"polynomial": 0, "table": 1}
 
 
+wp.set_module_options({"enable_backward": False})  # never differentiated: no adjoint code
+
+
 @wp.struct
 class DropRigParams:
     sprung_mass: float  # m1, kg

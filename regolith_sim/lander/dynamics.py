@@ -75,6 +75,9 @@ from .substep import (
     write_back,
 )
 
+wp.set_module_options({"enable_backward": False})  # never differentiated: no adjoint code
+
+
 @wp.kernel
 def advance_kernel(par: LanderParams, st: StateArrays, out: OutputArrays, acc: MeanArrays, loads: PadLoads,
                    control: wp.array(dtype=StepControl), smp: SampleBuffer):

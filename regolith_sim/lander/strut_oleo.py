@@ -158,6 +158,9 @@ def gas_tangent_stiffness(o: OleoParams, s: float) -> float:
 # ---------------------------------------------------------------------------------- device
 
 
+wp.set_module_options({"enable_backward": False})  # never differentiated: no adjoint code
+
+
 @wp.func
 def _gas_exact(o: OleoParams, s: float):
     """Polytropic gas force (N) and energy (J) at stroke ``s`` (below the gas limit)."""

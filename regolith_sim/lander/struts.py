@@ -31,6 +31,9 @@ from .strut_params import StrutParams
 from .strut_rigid import rigid_force
 
 
+wp.set_module_options({"enable_backward": False})  # never differentiated: no adjoint code
+
+
 @wp.func
 def strut_eval(p: StrutParams, s: float, s_dot: float, s_pc: float, s_pt: float, f_lat: float):
     """Return ``(F, F_spring, s_pc_new, s_pt_new, plastic_work, elastic_energy)`` of a member

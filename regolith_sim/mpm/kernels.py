@@ -35,6 +35,9 @@ DAMP_VISCOUS = wp.constant(1)
 DAMP_LOCAL = wp.constant(2)
 
 
+wp.set_module_options({"enable_backward": False})  # never differentiated: no adjoint code
+
+
 # --------------------------------------------------------------------------- helpers
 @wp.func
 def _bspline_row(f: float):

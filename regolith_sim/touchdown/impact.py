@@ -81,6 +81,9 @@ SYMMETRY_FACTOR = {"quarter": 4, "half": 2, "none": 1}
 _FREE_DIRS = {"quarter": (0.0, 0.0, 1.0), "half": (1.0, 0.0, 1.0), "none": (1.0, 1.0, 1.0)}
 
 
+wp.set_module_options({"enable_backward": False})  # never differentiated: no adjoint code
+
+
 # ---------------------------------------------------------------------------------------
 # the body
 # ---------------------------------------------------------------------------------------

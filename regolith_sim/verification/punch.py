@@ -169,6 +169,9 @@ def bearing_capacity(friction_angle_deg: float, cohesion: float, unit_weight: fl
     return out
 
 
+wp.set_module_options({"enable_backward": False})  # never differentiated: no adjoint code
+
+
 # ---------------------------------------------------------------------------------------
 # the punch
 # ---------------------------------------------------------------------------------------
