@@ -65,7 +65,7 @@ from .normal import NormalParams, normal_force
 __all__ = [
     "SURFACE_PLANE", "SURFACE_FIELD", "GROUND_NONE", "GROUND_PLANE", "GROUND_HEIGHTS",
     "BODY_SPHERE", "BODY_SDF", "MAX_FREE_BODIES", "MAX_FREE_POINTS", "FREE_SPHERE", "FREE_MESH",
-    "SurfaceBody", "FreeBody", "SurfaceParams", "BodySpec", "FreeBodySpec", "FreeSphereSpec",
+    "SurfaceBody", "FreeBody", "SurfaceParams", "BodySpec", "FreeBodySpec",
     "surface_distance", "heightfield_distance", "body_distance", "bodies_distance",
     "make_surface_params", "plane_surface", "catmull_rom", "sample_mesh_heights", "sample_mesh_sdf",
     "evaluate_surface", "advance_spheres",
@@ -84,6 +84,9 @@ MAX_FREE_BODIES = 8  # free bodies of a surface (per lander of a batch, each its
 MAX_FREE_POINTS = 64  # contact points of a free mesh body (its convex hull's vertices, thinned)
 FREE_SPHERE = 0
 FREE_MESH = 1
+
+
+wp.set_module_options({"enable_backward": False})  # never differentiated: no adjoint code
 
 
 @wp.struct
@@ -332,9 +335,6 @@ class FreeBodySpec:
         return self.shape is not None
 
 
-FreeSphereSpec = FreeBodySpec  # a free solid sphere: FreeBodySpec(centre, radius, mass)
-
-
 def catmull_rom(heights: np.ndarray, origin: Sequence[float], spacing: Sequence[float], x: Any,
                 y: Any) -> np.ndarray:
     """The device's bicubic height (m) of the grid ``heights`` (nx, ny) at (x, y) on the
@@ -429,7 +429,8 @@ def make_surface_params(heights: np.ndarray | None = None, origin: Sequence[floa
     if len(free) > MAX_FREE_BODIES:
         raise ValueError(f"make_surface_params.free: {len(free)} free bodies (allowed: at most {MAX_FREE_BODIES})")
     fs, pts = [], []
-    for b in free:
+    # without free bodies the kernel still gets one (unread) entry: a unit sphere
+    for b in free or [FreeBodySpec(np.zeros(3), 1.0, 1.0)]:
         r, m = float(b.radius), float(b.mass)
         if not (r > 0.0 and m > 0.0 and math.isfinite(r) and math.isfinite(m)):
             raise ValueError(f"make_surface_params.free: radius {r} m, mass {m} kg (allowed: > 0)")
@@ -459,15 +460,7 @@ def make_surface_params(heights: np.ndarray | None = None, origin: Sequence[floa
             f.inertia_body_inv = wp.mat33(*(np.eye(3) / f.inertia).ravel().tolist())
             f.shape = _body_struct(BodySpec(BODY_SPHERE, np.zeros(3), r), 0)
         fs.append(f)
-    sf.n_free = len(fs)
-    if not fs:
-        f = FreeBody()
-        f.kind, f.radius, f.mass, f.inertia, f.centre = FREE_SPHERE, 1.0, 1.0, 1.0, wp.vec3(0.0, 0.0, 0.0)
-        f.inertia_body = wp.mat33(*np.eye(3).ravel().tolist())
-        f.inertia_body_inv = wp.mat33(*np.eye(3).ravel().tolist())
-        f.shape = _body_struct(BodySpec(BODY_SPHERE, np.zeros(3), 1.0), 0)
-        f.pt_offset, f.n_pts = 0, 0
-        fs = [f]
+    sf.n_free = len(free)
     sf.free = wp.array(fs, dtype=FreeBody, device=d)
     sf.free_points = wp.array(pts if pts else [wp.vec3(0.0, 0.0, 0.0)], dtype=wp.vec3, device=d)
     sf.sdf = wp.array(np.concatenate(parts) if parts else np.zeros(1, np.float32), dtype=float, device=d)

@@ -363,16 +363,16 @@ def _static_surface(surf: TerrainSurface):
     return make_surface_params(surf.heights, surf.origin, surf.spacing, surf.bodies, device="cpu")
 
 
-def _lift_to_touch(points: np.ndarray, surf: TerrainSurface) -> float:
-    """m along z that puts the lowest of ``points`` (k, 3) on the ground and the fixed
-    boulders so far (a few fixed-point steps; exact on a plane)."""
+def _lift_to_touch(points: np.ndarray, surf: TerrainSurface, clearance: float = 0.0) -> float:
+    """m along z that puts the lowest of ``points`` (k, 3) ``clearance`` m from the ground
+    and the fixed boulders so far (a few fixed-point steps; exact on a plane)."""
     sf = _static_surface(surf)
-    dz = 0.0
     if sf is None:
-        return -float(points[:, 2].min())
+        return clearance - float(points[:, 2].min())
+    dz = 0.0
     for _ in range(20):
         d, _n = evaluate_surface(sf, points + np.array([0.0, 0.0, dz]))
-        gap = float(d.min())
+        gap = float(d.min()) - clearance
         if abs(gap) < 1.0e-7:
             break
         dz -= gap
@@ -381,17 +381,10 @@ def _lift_to_touch(points: np.ndarray, surf: TerrainSurface) -> float:
 
 def _free_on_ground(body: BodySpec, mass: float, surf: TerrainSurface) -> tuple[FreeBodySpec, BodySpec]:
     """A free sphere touching the ground (and the fixed boulders so far) from above: its
-    centre raised along z until its distance to that surface is its radius; and the same
+    centre moved along z until its distance to that surface is its radius; and the same
     as a fixed body."""
     c = np.asarray(body.centre, dtype=np.float64).copy()
-    sf = _static_surface(surf)
-    if sf is not None:
-        for _ in range(20):
-            d, _n = evaluate_surface(sf, c[None, :])
-            gap = float(d[0]) - body.radius
-            if abs(gap) < 1.0e-7:
-                break
-            c[2] -= gap
+    c[2] += _lift_to_touch(c[None, :], surf, clearance=float(body.radius))
     return FreeBodySpec(c, float(body.radius), float(mass)), BodySpec(BODY_SPHERE, c, float(body.radius))
 
 

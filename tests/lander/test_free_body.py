@@ -13,7 +13,7 @@ import warp as wp
 
 from regolith_sim.config.lander import load_lander
 from regolith_sim.contact import make_friction_params, make_ground_params, make_normal_params
-from regolith_sim.contact.surface import FreeBodySpec, FreeSphereSpec, make_surface_params, sample_mesh_sdf
+from regolith_sim.contact.surface import FreeBodySpec, make_surface_params, sample_mesh_sdf
 from regolith_sim.lander.build import build_model
 from regolith_sim.lander.dynamics import MAX_LEGS, LanderIntegrator, LanderState
 
@@ -31,7 +31,7 @@ def ground(mu: float = 0.5, e: float = 0.3):
 
 
 def integrator(free, n: int = 1, gravity=(0.0, 0.0, -1.62), mu: float = 0.5, substep: float | None = None):
-    sf = make_surface_params(ground="plane", free=[FreeSphereSpec(np.asarray(c, float), R, M) for c in free],
+    sf = make_surface_params(ground="plane", free=[FreeBodySpec(np.asarray(c, float), R, M) for c in free],
                              device="cpu")
     return LanderIntegrator(MODEL, n=n, ground=ground(mu), gravity=gravity, surface=sf, substep=substep,
                             device="cpu")
