@@ -152,3 +152,20 @@ def test_background_writer_writes_the_arrays_as_they_were_at_save(tmp_path):
     x.assign(np.zeros((4, 3), dtype=np.float32))
     w2.close()
     assert np.all(ckpt.load_checkpoint(tmp_path / "d.npz").arrays["soil.x"] == -1.0)
+
+
+def test_lander_checkpoint_without_free_body_arrays(tmp_path):
+    """A lander checkpoint written before the free-body state (no ``fb_*`` arrays) restores
+    a state without free bodies (one placeholder element) and is refused with them."""
+    from types import SimpleNamespace
+
+    def state(n_fb):
+        return SimpleNamespace(body_x=wp.zeros(2, dtype=wp.vec3, device="cpu"),
+                               fb_x=wp.zeros(n_fb, dtype=wp.vec3, device="cpu"), time=np.zeros(2))
+
+    old = {"body_x": np.ones((2, 3), np.float32), "__time__": np.array([0.5, 0.5])}
+    s = state(1)
+    ckpt.restore_lander(s, old)
+    assert np.array_equal(s.body_x.numpy(), old["body_x"]) and s.time[0] == 0.5
+    with pytest.raises(ConfigError, match="no lander field 'fb_x'"):
+        ckpt.restore_lander(state(16), old)  # two landers with free bodies (8 each)
